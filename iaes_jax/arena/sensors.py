@@ -1,0 +1,108 @@
+"""Sensors: IR rays through lookup tables, the light sensor by the irradiance formula.
+
+Every reading takes its standard-normal noise draw ``z`` as an argument, so a
+reading is a pure function of (pose, draws, parameters); the noise level is
+``params.ir_noise`` / ``params.light_noise`` times the table's relative std
+(0 switches noise off). Readings are clipped to the table's value range and
+then normalised as the arena file says, so every normalised value is in [0, 1].
+
+The epitope (and the controller's input) is ``(IR_1, ..., IR_n, L)``.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .geometry import box_segments, ray_segment_distance, wall_segments
+from .model import ArenaParams, ArenaStatic
+
+
+def lookup(x, table):
+    """Linear interpolation in a lookup table, constant beyond its ends.
+
+    ``table`` = (inputs, raw values, relative noise std) -> ``(raw, relative std)``."""
+    inputs, values, noise = (jnp.asarray(col, dtype=jnp.float32) for col in table)
+    x = jnp.clip(x, inputs[0], inputs[-1])
+    return jnp.interp(x, inputs, values), jnp.interp(x, inputs, noise)
+
+
+def noisy(raw, rel_std, scale, z, table):
+    """``raw * (1 + scale * rel_std * z)``, clipped to the table's value range."""
+    values = table[1]
+    return jnp.clip(raw * (1.0 + scale * rel_std * z), min(values), max(values))
+
+
+def ray_obstacles(params: ArenaParams):
+    """Everything an IR ray can hit: ``(segments [4 + 4 Nb, 4], reflection factor [4 + 4 Nb])``."""
+    segments = jnp.concatenate([wall_segments(params.size), box_segments(params.box_pose, params.box_half)])
+    reflectance = jnp.concatenate([
+        jnp.broadcast_to(params.wall_reflectance, (4,)),
+        jnp.repeat(params.box_reflectance, 4),
+    ])
+    return segments, reflectance
+
+
+def sensor_rays(pose: jnp.ndarray, static: ArenaStatic):
+    """World origins ``[n_ir, 2]`` and unit directions ``[n_ir, 2]`` of the IR sensors."""
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    local = jnp.asarray(static.ir_positions, dtype=jnp.float32)
+    origins = jnp.stack([pose[0] + c * local[:, 0] - s * local[:, 1],
+                         pose[1] + s * local[:, 0] + c * local[:, 1]], axis=-1)
+    angles = pose[2] + jnp.asarray(static.ir_angles, dtype=jnp.float32)
+    return origins, jnp.stack([jnp.cos(angles), jnp.sin(angles)], axis=-1)
+
+
+def ir_distances(pose: jnp.ndarray, params: ArenaParams, static: ArenaStatic, obstacles=None) -> jnp.ndarray:
+    """Effective distance (m) each IR sensor looks up: hit distance / reflection factor,
+    capped at the table's last row (``+inf`` hits read as the last row). ``[3] -> [n_ir]``."""
+    segments, reflectance = ray_obstacles(params) if obstacles is None else obstacles
+    origins, directions = sensor_rays(pose, static)
+    hits = jax.vmap(ray_segment_distance, in_axes=(0, 0, None))(origins, directions, segments)  # [n_ir, S]
+    effective = jnp.min(hits / reflectance[None, :], axis=1)
+    return jnp.minimum(effective, static.ir_table[0][-1])
+
+
+def ir_readings(pose, z, params: ArenaParams, static: ArenaStatic, obstacles=None) -> jnp.ndarray:
+    """Normalised IR readings ``[n_ir]`` in [0, 1]: ``min(raw, normalise_max) / normalise_max``.
+
+    ``z [n_ir]``: standard-normal draws for the sensor noise."""
+    raw, rel = lookup(ir_distances(pose, params, static, obstacles), static.ir_table)
+    raw = noisy(raw, rel, params.ir_noise, z, static.ir_table)
+    return jnp.minimum(raw, static.ir_normalise_max) / static.ir_normalise_max
+
+
+def irradiance(pose: jnp.ndarray, params: ArenaParams, static: ArenaStatic):
+    """Irradiance (W/m^2) at the light sensor from the point light:
+    ``on * (ambient + I max(0, cos phi)) / (a0 + a1 d + a2 d^2)``."""
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    bx, by, height = static.light_position
+    sensor = jnp.stack([pose[0] + c * bx - s * by, pose[1] + s * bx + c * by, jnp.float32(height)])
+    heading = pose[2] + static.light_angle
+    ce = jnp.cos(static.light_elevation)
+    axis = jnp.stack([ce * jnp.cos(heading), ce * jnp.sin(heading), jnp.sin(static.light_elevation)
+                      * jnp.ones_like(heading)])
+    to_light = params.light_position - sensor
+    d = jnp.sqrt(jnp.sum(to_light * to_light))
+    cos_phi = jnp.sum(axis * to_light) / d
+    a0, a1, a2 = params.light_attenuation[0], params.light_attenuation[1], params.light_attenuation[2]
+    power = params.light_ambient + params.light_intensity * jnp.maximum(cos_phi, 0.0)
+    return params.light_on * power / (a0 + a1 * d + a2 * d * d)
+
+
+def light_reading(pose, z, params: ArenaParams, static: ArenaStatic):
+    """Normalised light reading L in [0, 1] (``z``: one standard-normal draw).
+
+    ``L = clip(raw / normalise_scale, 0, 1)``, then ``1 - L`` if the file says invert.
+    Its meaning (``static.light_kind``): 'brightness' (e-puck: 0 dark .. 1 bright) or
+    'darkness' (Firebird V: 0 brightest)."""
+    raw, rel = lookup(irradiance(pose, params, static), static.light_table)
+    raw = noisy(raw, rel, params.light_noise, z, static.light_table)
+    level = jnp.clip(raw / static.light_normalise_scale, 0.0, 1.0)
+    return 1.0 - level if static.light_normalise_invert else level
+
+
+def sense(pose, z, params: ArenaParams, static: ArenaStatic, obstacles=None) -> jnp.ndarray:
+    """The epitope / controller input ``(IR_1, .., IR_n, L)``: ``[3], z [n_ir + 1] -> [n_ir + 1]``."""
+    ir = ir_readings(pose, z[: static.n_ir], params, static, obstacles)
+    light = light_reading(pose, z[static.n_ir], params, static)
+    return jnp.concatenate([ir, light[None]])

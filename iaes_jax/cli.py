@@ -1,0 +1,185 @@
+"""The ``iaes`` command (also ``python -m iaes_jax``).
+
+jax is imported only after the arguments are parsed, so ``--devices N`` can set
+the number of CPU host devices before jax starts.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import resource
+import sys
+import time
+
+
+def _pose(text: str):
+    try:
+        x, y, heading = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected x,y,heading_deg (m, m, degrees), got '{text}'") from None
+    return x, y, math.radians(heading)
+
+
+def _on_off(text: str) -> bool:
+    if text not in ("on", "off"):
+        raise argparse.ArgumentTypeError(f"expected on or off, got '{text}'")
+    return text == "on"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="iaes", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    sub.add_parser("envs", help="list the shipped arenas")
+
+    show = sub.add_parser("show", help="draw a top view of an arena")
+    show.add_argument("arena", help="arena name (see `iaes envs`) or path to a .toml file")
+    show.add_argument("--out", required=True, help="image file (.png, .svg or .pdf)")
+    show.add_argument("--pose", type=_pose, default=None,
+                      help="robot pose x,y,heading_deg (default: 0.3 W, 0.3 H, 45 deg)")
+    show.add_argument("--task", default="pt-oa", help="oa (light off) or pt-oa (light on)")
+
+    roll = sub.add_parser("rollout", help="a vmapped rollout of random controllers, with its throughput")
+    roll.add_argument("arena", nargs="?", default="webots_epuck", help="arena name or .toml path")
+    roll.add_argument("--task", default="pt-oa", help="oa or pt-oa")
+    roll.add_argument("--controllers", type=int, default=1000, help="random controllers (runs) in the batch")
+    roll.add_argument("--steps", type=int, default=20, help="control steps per controller")
+    roll.add_argument("--repeats", type=int, default=5, help="timed repetitions after the compile")
+    roll.add_argument("--seed", type=int, default=0)
+    roll.add_argument("--noise", type=_on_off, default=True, help="sensor noise on|off")
+    roll.add_argument("--devices", type=int, default=None,
+                      help="CPU host devices to shard over (default: as jax starts, usually 1)")
+    roll.add_argument("--json", action="store_true", help="print one JSON line instead of text")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from .devices import use_host_devices
+
+    use_host_devices(getattr(args, "devices", None))  # before anything imports jax
+    from .arena.spec import SpecError
+
+    try:
+        if args.command == "envs":
+            return cmd_envs()
+        if args.command == "show":
+            return cmd_show(args)
+        if args.command == "rollout":
+            return cmd_rollout(args)
+    except (SpecError, ValueError) as exc:
+        print(f"iaes {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return 1
+
+
+def cmd_envs() -> int:
+    from .arena.spec import builtin_arenas, load_arena
+
+    for name, path in builtin_arenas().items():
+        spec = load_arena(path)
+        print(f"{name:14s} {spec.description}")
+        print(f"{'':14s} {spec.size[0]:g} x {spec.size[1]:g} m, {len(spec.boxes)} boxes, robot radius "
+              f"{spec.robot_radius:g} m, IR {spec.ir_kind} ({', '.join(s.name for s in spec.ir_sensors)}), "
+              f"light sensor reads {spec.light_kind}")
+        print(f"{'':14s} {path}")
+        if spec.assumed:
+            print(f"{'':14s} assumed: {', '.join(spec.assumed)}")
+    return 0
+
+
+def _arena_for_task(arena: str, task_name: str, noise: bool = True):
+    from .arena.model import arena_params, arena_static
+    from .arena.spec import load_arena
+    from .tasks import get_task
+
+    spec = load_arena(arena)
+    task = get_task(task_name)
+    return spec, arena_static(spec), task.arena(arena_params(spec, noise=noise)), task
+
+
+def cmd_show(args) -> int:
+    import jax.numpy as jnp
+
+    from .arena.draw import draw_arena
+    from .arena.geometry import box_signed_distance
+
+    spec, static, params, _ = _arena_for_task(args.arena, args.task)
+    pose = args.pose or (0.3 * spec.size[0], 0.3 * spec.size[1], math.radians(45.0))
+    x, y, _ = pose
+    r = spec.robot_radius
+    inside = r <= x <= spec.size[0] - r and r <= y <= spec.size[1] - r
+    if spec.boxes:
+        distance, _ = box_signed_distance(jnp.array([x, y], jnp.float32), params.box_pose, params.box_half)
+        inside = inside and bool(jnp.all(distance >= r))
+    if not inside:
+        raise ValueError(f"--pose: expected a pose where the robot (radius {r:g} m) is clear of the walls "
+                         f"and boxes, got x={x:g}, y={y:g}")
+    draw_arena(params, static, pose, f"{spec.name} ({args.task})", args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_rollout(args) -> int:
+    for flag in ("controllers", "steps", "repeats"):
+        if getattr(args, flag) < 1:
+            raise ValueError(f"--{flag}: expected an integer >= 1, got {getattr(args, flag)}")
+
+    import jax
+    import numpy as np
+
+    from .arena.placement import random_free_pose
+    from .controller import NetSpec, random_genome
+    from .devices import run_sharding, shard_runs
+    from .rollout import rollout_batch
+
+    spec, static, params, task = _arena_for_task(args.arena, args.task, args.noise)
+    n_dev = jax.device_count()
+    if args.controllers % n_dev:
+        raise ValueError(f"--controllers: expected a multiple of the {n_dev} devices, got {args.controllers}")
+    net = NetSpec()
+    keys = jax.random.split(jax.random.key(args.seed), args.controllers)
+    k_pose, k_genome, k_noise = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys) for i in range(3))
+    poses = jax.vmap(lambda k: random_free_pose(k, params, static))(k_pose)
+    genomes = jax.vmap(lambda k: random_genome(k, net))(k_genome)
+    poses, genomes, k_noise = shard_runs((poses, genomes, k_noise), run_sharding())
+
+    def once():
+        out = rollout_batch(poses, genomes, k_noise, params, task.params(), static, net, args.steps)
+        return jax.block_until_ready(out)
+
+    start = time.perf_counter()
+    result = once()
+    compile_s = time.perf_counter() - start
+    times = []
+    for _ in range(args.repeats):
+        start = time.perf_counter()
+        once()
+        times.append(time.perf_counter() - start)
+    best = min(times)
+    steps = args.controllers * args.steps
+    fitness = np.asarray(result.fitness)
+    report = {
+        "arena": spec.name, "task": task.name, "controllers": args.controllers, "steps": args.steps,
+        "substeps": static.substeps, "noise": args.noise, "devices": n_dev, "backend": jax.default_backend(),
+        "compile_s": round(compile_s, 3), "best_s": round(best, 5), "median_s": round(float(np.median(times)), 5),
+        "control_steps_per_s": round(steps / best), "substeps_per_s": round(steps * static.substeps / best),
+        "robot_s_per_wall_s": round(steps * static.control_period / best),
+        "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+        "fitness_mean": round(float(fitness.mean()), 4), "fitness_max": round(float(fitness.max()), 4),
+        "contacts_mean": round(float(np.asarray(result.contacts).mean()), 2),
+    }
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    print(f"{args.controllers} random controllers x {args.steps} control steps ({static.substeps} sub-steps "
+          f"each) on {spec.name}, task {task.name}, noise {'on' if args.noise else 'off'}, "
+          f"{n_dev} {jax.default_backend()} device(s)")
+    print(f"  fitness F: mean {report['fitness_mean']:.3f}, best {report['fitness_max']:.3f}; "
+          f"sub-steps in contact: mean {report['contacts_mean']:.1f} of {args.steps * static.substeps}")
+    print(f"  compile + first run {compile_s:.2f} s; best of {args.repeats}: {best * 1e3:.1f} ms = "
+          f"{report['control_steps_per_s']:,} control steps/s "
+          f"({report['substeps_per_s']:,} physics sub-steps/s, "
+          f"{report['robot_s_per_wall_s']:,} robot-seconds per second); peak RSS {report['peak_rss_mib']} MiB")
+    return 0

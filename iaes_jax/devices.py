@@ -1,0 +1,51 @@
+"""Devices: host-device count for CPU runs, and sharding a run axis over local devices.
+
+JAX on CPU runs a fused loop on one core per device, so a batch of runs uses all
+cores only when split over several host devices. Their number must be fixed
+before jax starts: call :func:`use_host_devices` first thing (the CLI does).
+"""
+from __future__ import annotations
+
+import os
+import re
+import sys
+
+_FLAG = "--xla_force_host_platform_device_count"
+
+
+def use_host_devices(n: int | None) -> None:
+    """Ask XLA for ``n`` CPU host devices (None: leave as is). Must run before jax is imported."""
+    if n is None:
+        return
+    if n < 1:
+        raise ValueError(f"--devices: expected an integer >= 1, got {n}")
+    flags = re.sub(rf"{_FLAG}=\d+", "", os.environ.get("XLA_FLAGS", "")).strip()
+    wanted = f"{flags} {_FLAG}={n}".strip()
+    if "jax" in sys.modules:
+        import jax
+
+        if jax.device_count() != n and jax.default_backend() == "cpu":
+            raise RuntimeError(f"jax already started with {jax.device_count()} devices; "
+                               f"set XLA_FLAGS='{wanted}' before importing jax")
+        return
+    os.environ["XLA_FLAGS"] = wanted
+
+
+def run_sharding(n_devices: int | None = None):
+    """A sharding that splits the leading (run) axis over the first ``n_devices`` local devices."""
+    import jax
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    devices = jax.local_devices()
+    n = len(devices) if n_devices is None else n_devices
+    if n > len(devices):
+        raise ValueError(f"asked for {n} devices, only {len(devices)} available")
+    mesh = Mesh(devices[:n], ("runs",))
+    return NamedSharding(mesh, PartitionSpec("runs"))
+
+
+def shard_runs(tree, sharding):
+    """Place every leaf of ``tree`` (leading axis = runs, divisible by the device count) on ``sharding``."""
+    import jax
+
+    return jax.tree.map(lambda x: jax.device_put(x, sharding), tree)

@@ -1,0 +1,64 @@
+"""One evaluation: a genome drives the robot for T control steps from where it is.
+
+Pure and jittable; ``vmap`` it over runs and over arena / task parameters. Per
+control step: read the sensors (with noise), run the network, score the step
+(fO + fP from what the controller saw and commanded), then drive
+``static.substeps`` physics sub-steps.
+"""
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .arena.kinematics import drive
+from .arena.model import ArenaParams, ArenaStatic
+from .arena.sensors import ray_obstacles, sense
+from .controller import NetSpec, act
+from .tasks import TaskParams, step_fitness
+
+
+class Evaluation(NamedTuple):
+    """What one evaluation returns (unbatched shapes)."""
+
+    pose: jnp.ndarray  # [3] pose after the last step
+    fitness: jnp.ndarray  # [] F = sum_t fO_t + fP_t
+    obstacle: jnp.ndarray  # [] sum_t fO_t
+    light: jnp.ndarray  # [] sum_t fP_t
+    contacts: jnp.ndarray  # [] int32, physics sub-steps in contact with an obstacle
+
+
+def noise_draws(key, steps: int, static: ArenaStatic) -> jnp.ndarray:
+    """Standard-normal sensor-noise draws for an evaluation: ``[steps, n_ir + 1]``."""
+    return jax.random.normal(key, (steps, static.n_inputs), jnp.float32)
+
+
+def rollout(pose, genome, key, arena: ArenaParams, task: TaskParams, static: ArenaStatic,
+            net: NetSpec, steps: int) -> Evaluation:
+    """Run ``genome [P]`` for ``steps`` control steps from ``pose [3]``; ``key`` draws the noise."""
+    obstacles = ray_obstacles(arena)
+    z = noise_draws(key, steps, static)
+
+    def control_step(carry, z_t):
+        pose, f_obstacle, f_light, contacts = carry
+        inputs = sense(pose, z_t, arena, static, obstacles)
+        command = act(genome, inputs, net)
+        f_o, f_p = step_fitness(inputs, command, task, static)
+        pose, touched = drive(pose, command, arena, static)
+        return (pose, f_obstacle + f_o, f_light + f_p, contacts + touched), None
+
+    zero = jnp.float32(0.0)
+    (pose, f_obstacle, f_light, contacts), _ = jax.lax.scan(
+        control_step, (pose, zero, zero, jnp.int32(0)), z)
+    return Evaluation(pose, f_obstacle + f_light, f_obstacle, f_light, contacts)
+
+
+@partial(jax.jit, static_argnames=("static", "net", "steps"))
+def rollout_batch(poses, genomes, keys, arena: ArenaParams, task: TaskParams, static: ArenaStatic,
+                  net: NetSpec, steps: int) -> Evaluation:
+    """:func:`rollout` over a leading run axis of ``poses [N, 3]``, ``genomes [N, P]`` and
+    ``keys [N]``, with one shared arena and task (every field of the result gains the axis)."""
+    one = partial(rollout, arena=arena, task=task, static=static, net=net, steps=steps)
+    return jax.vmap(one)(poses, genomes, keys)
