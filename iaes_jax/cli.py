@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     roll.add_argument("--seed", type=int, default=0)
     roll.add_argument("--noise", type=_on_off, default=True, help="sensor noise on|off")
     roll.add_argument("--devices", type=int, default=None,
-                      help="CPU host devices to shard over (default: as jax starts, usually 1)")
+                      help="CPU host devices to shard the runs over (default: one per core)")
     roll.add_argument("--json", action="store_true", help="print one JSON line instead of text")
     return parser
 
@@ -131,23 +131,22 @@ def cmd_rollout(args) -> int:
 
     from .arena.placement import random_free_pose
     from .controller import NetSpec, random_genome
-    from .devices import run_sharding, shard_runs
+    from .devices import pad_runs, run_sharding, shard_runs
     from .rollout import rollout_batch
 
     spec, static, params, task = _arena_for_task(args.arena, args.task, args.noise)
     n_dev = jax.device_count()
-    if args.controllers % n_dev:
-        raise ValueError(f"--controllers: expected a multiple of the {n_dev} devices, got {args.controllers}")
     net = NetSpec()
     keys = jax.random.split(jax.random.key(args.seed), args.controllers)
     k_pose, k_genome, k_noise = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys) for i in range(3))
     poses = jax.vmap(lambda k: random_free_pose(k, params, static))(k_pose)
     genomes = jax.vmap(lambda k: random_genome(k, net))(k_genome)
+    (poses, genomes, k_noise), count = pad_runs((poses, genomes, k_noise), n_dev)
     poses, genomes, k_noise = shard_runs((poses, genomes, k_noise), run_sharding())
 
     def once():
         out = rollout_batch(poses, genomes, k_noise, params, task.params(), static, net, args.steps)
-        return jax.block_until_ready(out)
+        return jax.tree.map(lambda x: x[:count], jax.block_until_ready(out))
 
     start = time.perf_counter()
     result = once()

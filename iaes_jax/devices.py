@@ -13,10 +13,16 @@ import sys
 _FLAG = "--xla_force_host_platform_device_count"
 
 
-def use_host_devices(n: int | None) -> None:
-    """Ask XLA for ``n`` CPU host devices (None: leave as is). Must run before jax is imported."""
+def use_host_devices(n: int | None = None) -> None:
+    """Ask XLA for ``n`` CPU host devices; must run before jax is imported.
+
+    ``None`` means one per CPU core, unless ``XLA_FLAGS`` already sets a count or jax
+    has already started (then what is there is used). An explicit ``n`` that can no
+    longer be had is an error. On a GPU machine the flag only affects the CPU platform."""
     if n is None:
-        return
+        if "jax" in sys.modules or _FLAG in os.environ.get("XLA_FLAGS", ""):
+            return
+        n = os.cpu_count() or 1
     if n < 1:
         raise ValueError(f"--devices: expected an integer >= 1, got {n}")
     flags = re.sub(rf"{_FLAG}=\d+", "", os.environ.get("XLA_FLAGS", "")).strip()
@@ -42,6 +48,20 @@ def run_sharding(n_devices: int | None = None):
         raise ValueError(f"asked for {n} devices, only {len(devices)} available")
     mesh = Mesh(devices[:n], ("runs",))
     return NamedSharding(mesh, PartitionSpec("runs"))
+
+
+def pad_runs(tree, multiple: int):
+    """Pad the leading (run) axis of every leaf to a multiple of ``multiple`` by repeating the
+    last run: ``(padded tree, original count)``. Drop the padding from results with ``[:count]``."""
+    import jax
+    import jax.numpy as jnp
+
+    count = jax.tree.leaves(tree)[0].shape[0]
+    extra = -count % multiple
+    if extra == 0:
+        return tree, count
+    pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])  # noqa: E731
+    return jax.tree.map(pad, tree), count
 
 
 def shard_runs(tree, sharding):

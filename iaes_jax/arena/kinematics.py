@@ -60,7 +60,7 @@ def drive(pose: jnp.ndarray, command: jnp.ndarray, params: ArenaParams, static: 
     """One control step (``static.substeps`` sub-steps of ``static.dt`` s) at a fixed wheel command.
 
     ``pose [3]``, ``command [2]`` in [-1, 1] -> ``(pose [3], contacts int32)``: the number of
-    sub-steps in which the proposed pose touched an obstacle. The heading is wrapped to [-pi, pi)."""
+    sub-steps in which the proposed pose touched an obstacle. A heading that leaves [-pi, pi) is wrapped."""
     forward, turn = body_velocity(command, params, static)
     contacts = jnp.int32(0)
     for _ in range(static.substeps):
@@ -68,5 +68,7 @@ def drive(pose: jnp.ndarray, command: jnp.ndarray, params: ArenaParams, static: 
         position, contact = resolve_contacts(pose[:2], moved[:2], params, static)
         pose = jnp.concatenate([position, moved[2:]])
         contacts = contacts + contact.astype(jnp.int32)
-    heading = jnp.mod(pose[2] + jnp.pi, 2 * jnp.pi) - jnp.pi
+    heading = pose[2]
+    outside = (heading < -jnp.pi) | (heading >= jnp.pi)
+    heading = jnp.where(outside, jnp.mod(heading + jnp.pi, 2 * jnp.pi) - jnp.pi, heading)
     return pose.at[2].set(heading), contacts

@@ -142,7 +142,8 @@ def drive(arena: ReferenceArena, poses: np.ndarray, command: np.ndarray):
         xy, touched = resolve(arena, poses[:, :2], moved[:, :2])
         poses = np.concatenate([xy, moved[:, 2:]], axis=1)
         contacts += touched
-    poses[:, 2] = np.mod(poses[:, 2] + math.pi, 2 * math.pi) - math.pi
+    outside = (poses[:, 2] < -math.pi) | (poses[:, 2] >= math.pi)
+    poses[:, 2] = np.where(outside, np.mod(poses[:, 2] + math.pi, 2 * math.pi) - math.pi, poses[:, 2])
     return poses, contacts
 
 

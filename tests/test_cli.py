@@ -1,0 +1,70 @@
+"""The `iaes` command: what a new user runs first."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from iaes_jax.cli import main
+
+
+def test_envs_lists_both_arenas(capsys):
+    assert main(["envs"]) == 0
+    out = capsys.readouterr().out
+    assert "webots_epuck" in out and "firebird_v" in out and "assumed:" in out
+
+
+@pytest.mark.parametrize("arena", ["webots_epuck", "firebird_v"])
+def test_show_writes_an_image(tmp_path, arena, capsys):
+    out = tmp_path / f"{arena}.png"
+    assert main(["show", arena, "--out", str(out)]) == 0
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+
+
+def test_show_svg_at_a_pose(tmp_path, capsys):
+    out = tmp_path / "arena.svg"
+    assert main(["show", "webots_epuck", "--out", str(out), "--pose", "1.2,1.2,-90", "--task", "oa"]) == 0
+    assert out.read_text().lstrip().startswith("<?xml")
+
+
+def test_show_rejects_a_pose_inside_a_box(tmp_path, capsys):
+    assert main(["show", "webots_epuck", "--out", str(tmp_path / "x.png"), "--pose", "0.7688,0.5589,0"]) == 2
+    assert "--pose: expected a pose where the robot (radius 0.037 m) is clear" in capsys.readouterr().err
+
+
+def test_unknown_arena_is_a_clear_error(capsys):
+    assert main(["show", "webots", "--out", "x.png"]) == 2
+    assert "unknown arena 'webots': expected one of" in capsys.readouterr().err
+
+
+def test_rollout_reports_throughput(capsys):
+    assert main(["rollout", "firebird_v", "--controllers", "8", "--steps", "5", "--repeats", "1", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["controllers"] == 8 and report["steps"] == 5 and report["control_steps_per_s"] > 0
+    assert report["arena"] == "firebird_v"
+
+
+def test_rollout_rejects_bad_counts(capsys):
+    assert main(["rollout", "--controllers", "0"]) == 2
+    assert "--controllers: expected an integer >= 1, got 0" in capsys.readouterr().err
+
+
+def _run_cli(*args):
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    done = subprocess.run([sys.executable, "-m", "iaes_jax", *args], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
+def test_two_host_devices_give_the_same_numbers():
+    args = ["rollout", "webots_epuck", "--controllers", "64", "--steps", "10", "--repeats", "1", "--json"]
+    one = _run_cli(*args, "--devices", "1")
+    two = _run_cli(*args, "--devices", "2")
+    assert (one["devices"], two["devices"]) == (1, 2)
+    for key in ("fitness_mean", "fitness_max", "contacts_mean"):
+        assert one[key] == two[key]
