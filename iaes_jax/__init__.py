@@ -1,6 +1,21 @@
 """iaes-jax: online, lifelong neuro-evolution (iAES, iAES-HoF, (1+1)-online EA) as batched JAX programs.
 
-Importing the package is cheap and does not start jax; the submodules
-(``iaes_jax.arena``, ``iaes_jax.rollout``, ...) do.
+    import iaes_jax
+    config = iaes_jax.configure("iaes-hof", {"epsilon": 0.45})
+    results = iaes_jax.run(config, arena="webots_epuck", task="pt-oa", generations=600, replicates=10)
+    results.records["fitness"]          # numpy [runs, generations]
+
+Importing the package is cheap and does not start jax; ``run``, ``configure`` and
+the submodules (``iaes_jax.arena``, ``iaes_jax.batch``, ...) do.
 """
 __version__ = "0.1.0"
+
+_LAZY = {"run": "batch", "configure": "algos", "Results": "batch", "ConfigError": "algos"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'iaes_jax' has no attribute '{name}'")

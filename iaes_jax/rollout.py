@@ -36,22 +36,33 @@ def noise_draws(key, steps: int, static: ArenaStatic) -> jnp.ndarray:
 
 
 def rollout(pose, genome, key, arena: ArenaParams, task: TaskParams, static: ArenaStatic,
-            net: NetSpec, steps: int) -> Evaluation:
-    """Run ``genome [P]`` for ``steps`` control steps from ``pose [3]``; ``key`` draws the noise."""
-    obstacles = ray_obstacles(arena)
-    z = noise_draws(key, steps, static)
+            net: NetSpec, steps: int, recovery=0, max_recovery: int = 0) -> Evaluation:
+    """Run ``genome [P]`` for ``steps`` scored control steps from ``pose [3]``; ``key`` draws the noise.
 
-    def control_step(carry, z_t):
+    ``recovery`` (an int array, ``<= max_recovery``) unscored steps run first [prior]: the
+    loop has ``max_recovery + steps`` iterations, of which the first
+    ``max_recovery - recovery`` stand still (zero command, nothing scored), so the scored
+    steps always use the same noise draws."""
+    obstacles = ray_obstacles(arena)
+    z = noise_draws(key, max_recovery + steps, static)
+    start_moving = max_recovery - jnp.asarray(recovery, jnp.int32)
+
+    def control_step(carry, xs):
         pose, f_obstacle, f_light, contacts = carry
+        i, z_t = xs
         inputs = sense(pose, z_t, arena, static, obstacles)
         command = act(genome, inputs, net)
+        if max_recovery:
+            command = jnp.where(i >= start_moving, command, 0.0)
         f_o, f_p = step_fitness(inputs, command, task, static)
+        scored = i >= max_recovery
         pose, touched = drive(pose, command, arena, static)
-        return (pose, f_obstacle + f_o, f_light + f_p, contacts + touched), None
+        return (pose, f_obstacle + jnp.where(scored, f_o, 0.0), f_light + jnp.where(scored, f_p, 0.0),
+                contacts + jnp.where(scored, touched, 0)), None
 
     zero = jnp.float32(0.0)
     (pose, f_obstacle, f_light, contacts), _ = jax.lax.scan(
-        control_step, (pose, zero, zero, jnp.int32(0)), z)
+        control_step, (pose, zero, zero, jnp.int32(0)), (jnp.arange(max_recovery + steps), z))
     return Evaluation(pose, f_obstacle + f_light, f_obstacle, f_light, contacts)
 
 

@@ -1,0 +1,105 @@
+"""Parameter definitions and their validation, shared by the algorithm families.
+
+A family declares its parameters as :class:`Param` entries; :func:`resolve`
+merges user overrides into the defaults and checks each value's type and range,
+raising :class:`ConfigError` with a message that names where the value came
+from, the key and what was expected, before anything is compiled.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+class ConfigError(ValueError):
+    """An algorithm name, parameter key or value that cannot be used."""
+
+
+@dataclass(frozen=True)
+class Param:
+    default: object
+    kind: str  # 'float' | 'int' | 'bool' | 'choice'
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple[str, ...] = ()
+    allow_inf: bool = False
+
+    def expected(self) -> str:
+        if self.kind == "choice":
+            return "one of " + ", ".join(self.choices)
+        if self.kind == "bool":
+            return "true or false"
+        what = "an integer" if self.kind == "int" else "a number"
+        bounds = []
+        if self.lo is not None:
+            bounds.append(f"{'>' if self.lo_open else '>='} {self.lo:g}")
+        if self.hi is not None:
+            bounds.append(f"<= {self.hi:g}")
+        return what + (" " + " and ".join(bounds) if bounds else "")
+
+    def check(self, value, where: str, key: str):
+        """The value converted to its Python type, or a :class:`ConfigError`."""
+        fail = ConfigError(f"{where}: parameter '{key}': expected {self.expected()}, got {value!r}")
+        if self.kind == "choice":
+            if value not in self.choices:
+                raise fail
+            return value
+        if self.kind == "bool":
+            if isinstance(value, str) and value.lower() in ("true", "on", "1", "false", "off", "0"):
+                return value.lower() in ("true", "on", "1")
+            if not isinstance(value, bool):
+                raise fail
+            return value
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                raise fail from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
+            raise fail
+        if math.isinf(value) and not self.allow_inf:
+            raise fail
+        if self.kind == "int":
+            if value != int(value):
+                raise fail
+            value = int(value)
+        else:
+            value = float(value)
+        if self.lo is not None and (value < self.lo or (self.lo_open and value == self.lo)):
+            raise fail
+        if self.hi is not None and value > self.hi:
+            raise fail
+        return value
+
+
+def resolve(defs: dict[str, Param], overrides: dict, where: str) -> dict:
+    """Defaults updated by ``overrides``, each checked; unknown keys are errors."""
+    unknown = sorted(set(overrides) - set(defs))
+    if unknown:
+        raise ConfigError(f"{where}: unknown parameter '{unknown[0]}': expected one of {', '.join(sorted(defs))}")
+    values = {}
+    for key, param in defs.items():
+        values[key] = param.check(overrides[key], where, key) if key in overrides else param.default
+    return values
+
+
+# Parameters every family shares (ALGORITHMS.md section 1).
+COMMON = {
+    "sigma_init": Param(1.0, "float", "initial mutation step size [prior]", lo=0.0, lo_open=True),
+    "sigma_min": Param(0.01, "float", "step size after a success [prior]", lo=0.0, lo_open=True),
+    "sigma_max": Param(4.0, "float", "top of the sigma cycle [thesis]", lo=0.0, lo_open=True),
+    "weight_bound": Param(4.0, "float", "genes are clipped to [-bound, bound] [prior]", lo=0.0, lo_open=True),
+    "p_reeval": Param(0.2, "float", "probability of re-evaluating the champion [prior]", lo=0.0, hi=1.0),
+    "recovery_steps": Param(0, "int", "unscored control steps before each evaluation [prior]", lo=0),
+}
+
+
+def check_sigmas(values: dict, where: str) -> None:
+    if values["sigma_max"] < values["sigma_min"]:
+        raise ConfigError(f"{where}: parameter 'sigma_max': expected a number >= sigma_min "
+                          f"({values['sigma_min']:g}), got {values['sigma_max']:g}")
+    if not values["sigma_min"] <= values["sigma_init"] <= values["sigma_max"]:
+        raise ConfigError(f"{where}: parameter 'sigma_init': expected a number in [sigma_min, sigma_max] = "
+                          f"[{values['sigma_min']:g}, {values['sigma_max']:g}], got {values['sigma_init']:g}")

@@ -1,0 +1,91 @@
+"""One lifelong run: ``lax.scan`` over generations (ALGORITHMS.md sections 3-5).
+
+Each generation: read the epitope where the robot stands, let the algorithm pick
+(and, for iAES, recognise or create the active region), roll the robot out for T
+control steps from where it is (no reset), compute F, update, and record a few
+numbers. The start pose is drawn collision-free from the run key; generation g
+uses the keys of ``fold_in(run_key, g)`` (``algos.common.generation_keys``), so a
+run depends only on its key and its own configuration. The scanned body has no
+data-dependent branches.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .algos import FAMILIES
+from .algos.common import generation_keys
+from .arena.model import ArenaParams, ArenaStatic
+from .arena.placement import random_free_pose
+from .arena.sensors import sense
+from .controller import NetSpec
+from .rollout import rollout
+from .tasks import TaskParams
+
+
+@dataclass(frozen=True)
+class RunStatic:
+    """Everything static about a run (hashable): one compile per value."""
+
+    family: str  # 'one_plus_one' | 'iaes'
+    algo: object  # the family's Static
+    arena: ArenaStatic
+    net: NetSpec
+    steps: int = 20  # T scored control steps per generation
+    max_recovery: int = 0  # capacity for recovery_steps
+
+
+class Record(NamedTuple):
+    """Per-generation records of one run (each field gains a leading generation axis)."""
+
+    fitness: jnp.ndarray  # float32: F of the evaluation
+    light: jnp.ndarray  # float32: mean light term fP per step during it
+    contacts: jnp.ndarray  # int16: physics sub-steps in contact during it
+    ran_champion: jnp.ndarray  # bool
+    region: jnp.ndarray  # int16
+    n_regions: jnp.ndarray  # int16: active regions after the update
+    n_antibodies: jnp.ndarray  # int16: valid antibodies in that region after the update
+    estimate: jnp.ndarray  # float32: the champion's fitness estimate after the update
+    sigma: jnp.ndarray  # float32
+    promoted: jnp.ndarray  # bool
+    degraded: jnp.ndarray  # bool
+    exhausted: jnp.ndarray  # bool
+    created: jnp.ndarray  # bool
+    region_evicted: jnp.ndarray  # bool
+    antibody_evicted: jnp.ndarray  # bool
+    epitope: jnp.ndarray  # [E] float32: the epitope read at the start of the generation
+    x: jnp.ndarray  # float32 m: position at the end of the generation
+    y: jnp.ndarray  # float32 m
+
+
+def lifelong_run(run_key, algo_params, arena: ArenaParams, task: TaskParams, static: RunStatic,
+                 generations: int):
+    """Run ``generations`` generations: ``(final (pose [3], algorithm state), records)``."""
+    family = FAMILIES[static.family]
+    keys0 = generation_keys(run_key, 0)
+    pose = random_free_pose(keys0.start, arena, static.arena)
+    state = family.init(keys0, algo_params, static.algo)
+
+    def generation(carry, g):
+        pose, state = carry
+        keys = generation_keys(run_key, g)
+        z = jax.random.normal(keys.sense, (static.arena.n_inputs,), jnp.float32)
+        epitope = sense(pose, z, arena, static.arena)
+        state, choice, genome = family.ask(state, epitope, keys, algo_params, static.algo)
+        ev = rollout(pose, genome, keys.evaluate, arena, task, static.arena, static.net, static.steps,
+                     algo_params.recovery_steps, static.max_recovery)
+        state, d = family.tell(state, choice, ev.fitness, keys, algo_params, static.algo)
+        record = Record(
+            fitness=ev.fitness, light=ev.light / static.steps, contacts=ev.contacts.astype(jnp.int16),
+            ran_champion=d.ran_champion, region=d.region.astype(jnp.int16),
+            n_regions=d.n_regions.astype(jnp.int16), n_antibodies=d.n_antibodies.astype(jnp.int16),
+            estimate=d.estimate, sigma=d.sigma, promoted=d.promoted, degraded=d.degraded,
+            exhausted=d.exhausted, created=d.created, region_evicted=d.region_evicted,
+            antibody_evicted=d.antibody_evicted, epitope=epitope, x=ev.pose[0], y=ev.pose[1],
+        )
+        return (ev.pose, state), record
+
+    return jax.lax.scan(generation, (pose, state), jnp.arange(generations))
