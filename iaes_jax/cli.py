@@ -51,6 +51,25 @@ def build_parser() -> argparse.ArgumentParser:
     roll.add_argument("--devices", type=int, default=None,
                       help="CPU host devices to shard the runs over (default: one per core)")
     roll.add_argument("--json", action="store_true", help="print one JSON line instead of text")
+
+    run = sub.add_parser("run", help="lifelong-learning runs of one or more algorithms, with a summary")
+    run.add_argument("--arena", default="webots_epuck", help="arena name or .toml path")
+    run.add_argument("--task", default="pt-oa", help="oa or pt-oa")
+    run.add_argument("--algo", action="append", default=None,
+                     help="one-plus-one, iaes or iaes-hof (repeat to compare; default iaes-hof)")
+    run.add_argument("--generations", type=int, default=600)
+    run.add_argument("--replicates", type=int, default=10)
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="parameter override, applied to every --algo that has the key (see `iaes params`)")
+    run.add_argument("--steps", type=int, default=20, help="control steps T per generation")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--noise", type=_on_off, default=True, help="sensor noise on|off")
+    run.add_argument("--devices", type=int, default=None, help="CPU host devices (default: one per core)")
+    run.add_argument("--out", default=None, help="write the records to this .npz file")
+    run.add_argument("--force", action="store_true", help="replace an existing --out file")
+
+    prm = sub.add_parser("params", help="list an algorithm's parameters and defaults")
+    prm.add_argument("algo", help="one-plus-one, iaes or iaes-hof")
     return parser
 
 
@@ -68,6 +87,10 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_show(args)
         if args.command == "rollout":
             return cmd_rollout(args)
+        if args.command == "run":
+            return cmd_run(args)
+        if args.command == "params":
+            return cmd_params(args)
     except (SpecError, ValueError) as exc:
         print(f"iaes {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -181,4 +204,113 @@ def cmd_rollout(args) -> int:
           f"{report['control_steps_per_s']:,} control steps/s "
           f"({report['substeps_per_s']:,} physics sub-steps/s, "
           f"{report['robot_s_per_wall_s']:,} robot-seconds per second); peak RSS {report['peak_rss_mib']} MiB")
+    return 0
+
+
+def _overrides(pairs: list[str]) -> dict:
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set: expected KEY=VALUE, got '{pair}'")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def configs_for(names: list[str], overrides: dict):
+    """One validated config per algorithm name; each override goes to the algorithms that have it."""
+    from .algos import canonical_name, configure, parameter_table
+
+    names = [canonical_name(n) for n in names]
+    keys = {n: {k for k, _, _ in parameter_table(n)} for n in names}
+    for key in overrides:
+        if not any(key in keys[n] for n in names):
+            known = sorted(set().union(*keys.values()))
+            raise ValueError(f"--set: unknown parameter '{key}' for {', '.join(names)}: expected one of "
+                             f"{', '.join(known)}")
+    return [configure(n, {k: v for k, v in overrides.items() if k in keys[n]}) for n in names]
+
+
+def summarise(results, generations: int) -> list[dict]:
+    """Per configuration: fitness early and late, regions, promotions, capacity hits."""
+    import numpy as np
+
+    rec = results.records
+    last = min(100, generations)
+    rows = []
+    configs = sorted({run["config"] for run in results.runs})
+    for c in configs:
+        idx = results.select(config=c)
+        f = rec["fitness"][idx]
+        late = f[:, -last:].mean(axis=1)
+        rows.append({
+            "algorithm": results.runs[idx[0]]["algorithm"], "runs": len(idx),
+            "first50": float(f[:, :50].mean()), f"last{last}": float(late.mean()),
+            f"last{last}_sd": float(late.std(ddof=1)) if len(idx) > 1 else 0.0,
+            "regions_created": float(rec["created"][idx].sum(axis=1).mean()),
+            "regions_active": float(rec["n_regions"][idx, -1].mean()),
+            "promotions": float(rec["promoted"][idx].sum(axis=1).mean()),
+            "degradations": float(rec["degraded"][idx].sum(axis=1).mean()),
+            "exhaustions": float(rec["exhausted"][idx].sum(axis=1).mean()),
+            "runs_region_capacity_hit": int(rec["region_evicted"][idx].any(axis=1).sum()),
+            "runs_hof_full": int(rec["antibody_evicted"][idx].any(axis=1).sum()),
+            "contacts_per_gen": float(np.mean(rec["contacts"][idx])),
+        })
+    return rows
+
+
+def cmd_run(args) -> int:
+    from pathlib import Path
+
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and not args.force:
+        raise ValueError(f"--out: {out} exists; choose another file or pass --force to replace it")
+    configs = configs_for(args.algo or ["iaes-hof"], _overrides(args.set))
+    from .arena.spec import load_arena
+    from .batch import run
+    from .tasks import get_task
+
+    spec = load_arena(args.arena)
+    get_task(args.task)
+    results = run(configs, arena=spec, task=args.task, generations=args.generations, replicates=args.replicates,
+                  seed=args.seed, steps=args.steps, noise=args.noise, devices=args.devices)
+    rows = summarise(results, args.generations)
+    t = results.timings
+    print(f"{spec.name}, task {args.task}, {args.generations} generations x {args.steps} control steps, "
+          f"{args.replicates} replicates, seed {args.seed}; {t['runs']} runs on {t['devices']} device(s)")
+    last = min(100, args.generations)
+    print(f"| algorithm | first 50 F | last {last} F (sd) | regions created | active | promotions | "
+          f"degradations | exhaustions | runs: region cap hit | runs: HoF full |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for row in rows:
+        print(f"| {row['algorithm']} | {row['first50']:.3f} | {row[f'last{last}']:.3f} ({row[f'last{last}_sd']:.3f}) "
+              f"| {row['regions_created']:.1f} | {row['regions_active']:.1f} | {row['promotions']:.1f} | "
+              f"{row['degradations']:.1f} | {row['exhaustions']:.1f} | {row['runs_region_capacity_hit']} | "
+              f"{row['runs_hof_full']} |")
+    print(f"compile {t['compile_s']:.1f} s, run {t['run_s']:.1f} s = {t['control_steps_per_s']:,.0f} control steps/s")
+    if out is not None:
+        write_records(out, results, vars(args))
+        print(f"wrote {out}")
+    return 0
+
+
+def write_records(path, results, settings: dict) -> None:
+    """Records as ``.npz`` (one array per field, leading run axis) plus a ``runs`` JSON string; atomic."""
+    import os
+
+    import numpy as np
+
+    meta = json.dumps({"runs": results.runs, "settings": {k: v for k, v in settings.items() if k != "func"}},
+                      default=str)
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, runs=np.array(meta), **results.records)
+    os.replace(tmp, path)
+
+
+def cmd_params(args) -> int:
+    from .algos import parameter_table
+
+    for key, default, doc in parameter_table(args.algo):
+        print(f"{key:20s} {default!s:10s} {doc}")
     return 0

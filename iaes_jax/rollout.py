@@ -30,9 +30,19 @@ class Evaluation(NamedTuple):
     contacts: jnp.ndarray  # [] int32, physics sub-steps in contact with an obstacle
 
 
-def noise_draws(key, steps: int, static: ArenaStatic) -> jnp.ndarray:
-    """Standard-normal sensor-noise draws for an evaluation: ``[steps, n_ir + 1]``."""
-    return jax.random.normal(key, (steps, static.n_inputs), jnp.float32)
+def noise_draws(key, steps: int, static: ArenaStatic, max_recovery: int = 0) -> jnp.ndarray:
+    """Standard-normal sensor-noise draws of an evaluation: ``[max_recovery + steps, n_ir + 1]``.
+
+    The scored steps' draws depend only on ``key`` and ``steps``; recovery step j before
+    them (j = 0 the last) draws from its own key, so no draw depends on ``max_recovery``."""
+    k_scored, k_recovery = jax.random.split(key)
+    scored = jax.random.normal(k_scored, (steps, static.n_inputs), jnp.float32)
+    if not max_recovery:
+        return scored
+    back = jnp.arange(max_recovery - 1, -1, -1)
+    recovery = jax.vmap(lambda j: jax.random.normal(jax.random.fold_in(k_recovery, j), (static.n_inputs,),
+                                                    jnp.float32))(back)
+    return jnp.concatenate([recovery, scored])
 
 
 def rollout(pose, genome, key, arena: ArenaParams, task: TaskParams, static: ArenaStatic,
@@ -44,7 +54,7 @@ def rollout(pose, genome, key, arena: ArenaParams, task: TaskParams, static: Are
     ``max_recovery - recovery`` stand still (zero command, nothing scored), so the scored
     steps always use the same noise draws."""
     obstacles = ray_obstacles(arena)
-    z = noise_draws(key, max_recovery + steps, static)
+    z = noise_draws(key, steps, static, max_recovery)
     start_moving = max_recovery - jnp.asarray(recovery, jnp.int32)
 
     def control_step(carry, xs):

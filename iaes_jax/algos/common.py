@@ -70,25 +70,36 @@ def window_mask(count, capacity: int) -> jnp.ndarray:
     return jnp.arange(capacity) >= capacity - count
 
 
+def newest_first_sum(values: jnp.ndarray) -> jnp.ndarray:
+    """Sum over the last axis, accumulated from the newest value to the oldest.
+
+    Masked (zeroed) positions sit at the old end, so they are added last, as exact
+    zeros: a window padded to a larger capacity sums to the same bits."""
+    total = values[..., -1]
+    for i in range(values.shape[-1] - 2, -1, -1):
+        total = total + values[..., i]
+    return total
+
+
 def window_mean(values: jnp.ndarray, count) -> jnp.ndarray:
     """Mean of the last ``count`` values (0 for an empty window)."""
     mask = window_mask(count, values.shape[-1])
-    return jnp.sum(jnp.where(mask, values, 0.0)) / jnp.maximum(count, 1)
+    return newest_first_sum(jnp.where(mask, values, 0.0)) / jnp.maximum(count, 1)
 
 
 def trend(values: jnp.ndarray, count, delta) -> jnp.ndarray:
     """Relative change across the window [ours]: 0 if it holds fewer than 2 values, else
     ``slope * (n - 1) / (|mean| + delta)`` with ``slope`` the least-squares slope of the
-    values (oldest first) against 0..n-1."""
+    values (oldest first) against 0..n-1. Independent of the window's capacity."""
     capacity = values.shape[-1]
     mask = window_mask(count, capacity)
     n = jnp.maximum(count, 1).astype(jnp.float32)
     x = jnp.arange(capacity, dtype=jnp.float32) - (capacity - n)  # 0..n-1 on the valid positions
     mean_x = 0.5 * (n - 1.0)
-    mean_y = jnp.sum(jnp.where(mask, values, 0.0)) / n
+    mean_y = newest_first_sum(jnp.where(mask, values, 0.0)) / n
     dx = jnp.where(mask, x - mean_x, 0.0)
-    sxx = jnp.sum(dx * dx)
-    slope = jnp.sum(dx * (values - mean_y)) / jnp.where(sxx > 0, sxx, 1.0)
+    sxx = newest_first_sum(dx * dx)
+    slope = newest_first_sum(dx * (values - mean_y)) / jnp.where(sxx > 0, sxx, 1.0)
     return jnp.where(count >= 2, slope * (n - 1.0) / (jnp.abs(mean_y) + delta), 0.0)
 
 
