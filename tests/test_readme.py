@@ -25,3 +25,11 @@ def test_quick_start_is_two_commands_in_a_fresh_venv():
 def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     assert "README.md" in ci and "pytest" in ci
+
+
+def test_python_examples_compile():
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) >= 2
+    for block in blocks:
+        compile(block, "README.md", "exec")
