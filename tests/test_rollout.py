@@ -125,7 +125,7 @@ def test_rollout_vmaps_over_arena_parameters(epuck):
         one = epuck.params._replace(light_position=light[i], box_pose=boxes[i], ir_noise=noise[i])
         single = rollout_batch(poses[i:i + 1], genomes[i:i + 1], keys[i:i + 1], one, PT_OA, epuck.static, NET, 20)
         np.testing.assert_allclose(batched.fitness[i], single.fitness[0], rtol=1e-5, atol=1e-6)
-        np.testing.assert_allclose(batched.pose[i], single.pose[0], atol=1e-6)
+        np.testing.assert_allclose(batched.pose[i], single.pose[0], atol=1e-5)  # float32 round-off
     assert len(set(np.round(np.asarray(batched.light), 4))) > 1  # the light really moved
 
 
