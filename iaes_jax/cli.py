@@ -153,7 +153,8 @@ def cmd_rollout(args) -> int:
     import numpy as np
 
     from .arena.placement import random_free_pose
-    from .controller import NetSpec, random_genome
+    from .algos.common import random_genome
+    from .controller import NetSpec
     from .devices import pad_runs, run_sharding, shard_runs
     from .rollout import rollout_batch
 
@@ -163,7 +164,7 @@ def cmd_rollout(args) -> int:
     keys = jax.random.split(jax.random.key(args.seed), args.controllers)
     k_pose, k_genome, k_noise = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys) for i in range(3))
     poses = jax.vmap(lambda k: random_free_pose(k, params, static))(k_pose)
-    genomes = jax.vmap(lambda k: random_genome(k, net))(k_genome)
+    genomes = jax.vmap(lambda k: random_genome(k, net.genome_size))(k_genome)
     (poses, genomes, k_noise), count = pad_runs((poses, genomes, k_noise), n_dev)
     poses, genomes, k_noise = shard_runs((poses, genomes, k_noise), run_sharding())
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import jax
 import jax.numpy as jnp
 
 
@@ -46,8 +45,3 @@ def act(genome: jnp.ndarray, inputs: jnp.ndarray, net: NetSpec) -> jnp.ndarray:
     w1, b1, w2, b2 = unpack(genome, net)
     hidden = jnp.tanh(inputs @ w1 + b1)
     return jnp.tanh(hidden @ w2 + b2)
-
-
-def random_genome(key, net: NetSpec) -> jnp.ndarray:
-    """A genome ``[P]`` with every weight uniform in [-1, 1]."""
-    return jax.random.uniform(key, (net.genome_size,), jnp.float32, -1.0, 1.0)

@@ -8,7 +8,8 @@ import pytest
 
 from iaes_jax.arena import random_free_pose
 from iaes_jax.arena import reference as ref
-from iaes_jax.controller import NetSpec, act, random_genome, unpack
+from iaes_jax.algos.common import random_genome
+from iaes_jax.controller import NetSpec, act, unpack
 from iaes_jax.rollout import noise_draws, rollout, rollout_batch
 from iaes_jax.tasks import TASKS, TaskParams, get_task, step_fitness
 
@@ -44,7 +45,7 @@ def test_bias_layout():
 
 
 def test_random_genome_is_uniform_in_the_unit_box():
-    g = np.asarray(jax.vmap(lambda k: random_genome(k, NET))(jax.random.split(jax.random.key(0), 200)))
+    g = np.asarray(jax.vmap(lambda k: random_genome(k, NET.genome_size))(jax.random.split(jax.random.key(0), 200)))
     assert g.shape == (200, 42) and g.min() >= -1 and g.max() <= 1
     assert abs(g.mean()) < 0.02 and abs(g.var() - 1 / 3) < 0.02
 
@@ -72,7 +73,7 @@ def test_tasks_switch_the_light(epuck):
 def _runs(world, n, seed=0):
     keys = jax.random.split(jax.random.key(seed), n)
     poses = jax.vmap(lambda k: random_free_pose(k, world.params, world.static))(keys)
-    genomes = jax.vmap(lambda k: random_genome(k, NET))(jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys))
+    genomes = jax.vmap(lambda k: random_genome(k, NET.genome_size))(jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys))
     return poses, genomes, keys
 
 
