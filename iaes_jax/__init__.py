@@ -10,7 +10,8 @@ the submodules (``iaes_jax.arena``, ``iaes_jax.batch``, ...) do.
 """
 __version__ = "0.1.0"
 
-_LAZY = {"run": "batch", "configure": "algos", "Results": "batch", "ConfigError": "algos"}
+_LAZY = {"run": "batch", "configure": "algos", "Results": "batch", "ConfigError": "algos",
+         "open_store": "sweep", "load_sweep": "sweep"}
 
 
 def __getattr__(name):

@@ -22,12 +22,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from .algos import AlgoConfig, ConfigError, configure
-from .arena.model import arena_params, arena_static
+from .arena.model import arena_static
 from .arena.spec import ArenaSpec, load_arena
 from .controller import NetSpec
 from .devices import pad_runs, run_sharding, shard_runs
 from .lifelong import RunStatic, lifelong_run
-from .tasks import get_task
+from .schedule import Schedule, constant_schedule
 
 
 @dataclass
@@ -45,74 +45,100 @@ class Results:
                          if all(run.get(k, run["params"].get(k)) == v for k, v in where.items())], int)
 
 
-@partial(jax.jit, static_argnames=("static", "generations", "keep_state"))
-def _run_group(run_keys, algo_params, arena, task, static: RunStatic, generations: int, keep_state: bool):
-    one = partial(lifelong_run, arena=arena, task=task, static=static, generations=generations)
+@partial(jax.jit, static_argnames=("static", "keep_state"))
+def _run_group(run_keys, algo_params, schedule: Schedule, static: RunStatic, keep_state: bool):
+    one = partial(lifelong_run, schedule=schedule, static=static)
     final, records = jax.vmap(one)(run_keys, algo_params)
     return (final, records) if keep_state else (None, records)
 
 
-def run_static(config: AlgoConfig, configs: list[AlgoConfig], spec: ArenaSpec, steps: int) -> RunStatic:
+def compile_groups(configs: list[AlgoConfig]) -> list[list[int]]:
+    """Indices of ``configs`` grouped by what fixes the compiled program (family, capacities)."""
+    groups: dict = {}
+    for c, config in enumerate(configs):
+        groups.setdefault((config.family, config.capacities), []).append(c)
+    return list(groups.values())
+
+
+def run_static(configs: list[AlgoConfig], spec: ArenaSpec, steps: int) -> RunStatic:
     """The static config of a compile group (configs sharing family and capacities)."""
     net = NetSpec(n_in=len(spec.ir_sensors) + 1)
-    module = config.module
-    algo_static = module.make_static([c.params for c in configs], dict(config.capacities), net.genome_size,
-                                     net.n_in, steps)
+    first = configs[0]
+    algo_static = first.module.make_static([c.params for c in configs], dict(first.capacities),
+                                           net.genome_size, net.n_in, steps)
     max_recovery = max(c.params["recovery_steps"] for c in configs)
-    return RunStatic(config.family, algo_static, arena_static(spec), net, steps, max_recovery)
+    return RunStatic(first.family, algo_static, arena_static(spec), net, steps, max_recovery)
+
+
+def run_inputs(configs: list[AlgoConfig], replicates: list[int], seed: int):
+    """Keys ``[N]`` (``fold_in(key(seed), replicate)``) and stacked parameters ``[N, ...]`` of N runs."""
+    stacked = [config.module.make_params(config.params) for config in configs]
+    algo_params = jax.tree.map(lambda *xs: jnp.stack(xs), *stacked)
+    root = jax.random.key(seed)
+    keys = jax.vmap(lambda r: jax.random.fold_in(root, r))(jnp.asarray(replicates, jnp.uint32))
+    return keys, algo_params
+
+
+def execute(static: RunStatic, keys, algo_params, schedule: Schedule, sharding=None, pad_to: int | None = None,
+            keep_state: bool = False):
+    """Run one batch on the local devices: ``(records {field: numpy [N, G, ...]}, final, timings)``.
+
+    The run axis is padded (to ``pad_to`` runs if given, so equal-sized chunks share one
+    compile, and to a multiple of the device count) and sharded; padding is dropped."""
+    sharding = sharding or run_sharding()
+    n_dev = sharding.mesh.size
+    count = keys.shape[0]
+    target = max(count, pad_to or 0)
+    target += -target % n_dev
+    (keys, algo_params), _ = pad_runs((keys, algo_params), target)
+    keys, algo_params = shard_runs((keys, algo_params), sharding)
+    start = time.perf_counter()
+    compiled = _run_group.lower(keys, algo_params, schedule, static, keep_state).compile()
+    compile_s = time.perf_counter() - start
+    start = time.perf_counter()
+    final, records = jax.block_until_ready(compiled(keys, algo_params, schedule))
+    run_s = time.perf_counter() - start
+    records = {k: np.asarray(v)[:count] for k, v in records._asdict().items()}
+    if keep_state:
+        final = jax.tree.map(lambda x: np.asarray(x)[:count], final)
+    return records, final, {"compile_s": compile_s, "run_s": run_s, "padded_runs": target}
 
 
 def run(configs: AlgoConfig | list[AlgoConfig], arena: str | ArenaSpec = "webots_epuck", task: str = "pt-oa",
         generations: int = 600, replicates: int = 10, seed: int = 0, steps: int = 20, noise: bool = True,
-        devices: int | None = None, keep_state: bool = False) -> Results:
+        devices: int | None = None, keep_state: bool = False, schedule: Schedule | None = None) -> Results:
     """Run every configuration ``replicates`` times for ``generations`` generations of ``steps``
-    control steps on ``arena`` with ``task``; runs are ordered configuration-major."""
+    control steps on ``arena`` with ``task`` (or a lifelong ``schedule``, which then sets the
+    generations); runs are ordered configuration-major."""
     configs = [configs] if isinstance(configs, AlgoConfig) else list(configs)
     if not configs:
         raise ConfigError("run: expected at least one algorithm configuration")
-    for name, value, lo in (("generations", generations, 1), ("replicates", replicates, 1), ("steps", steps, 1)):
-        if not isinstance(value, int) or value < lo:
-            raise ConfigError(f"run: '{name}': expected an integer >= {lo}, got {value!r}")
+    for name, value in (("generations", generations), ("replicates", replicates), ("steps", steps)):
+        if not isinstance(value, int) or value < 1:
+            raise ConfigError(f"run: '{name}': expected an integer >= 1, got {value!r}")
     spec = arena if isinstance(arena, ArenaSpec) else load_arena(arena)
-    the_task = get_task(task)
-    params = the_task.arena(arena_params(spec, noise=noise))
-    task_params = the_task.params()
-    root = jax.random.key(seed)
-
-    runs, order, groups = [], [], {}
-    for c, config in enumerate(configs):
-        groups.setdefault((config.family, config.capacities), []).append(c)
-        for r in range(replicates):
-            runs.append({"algorithm": config.name, "config": c, "replicate": r, "params": config.params})
+    schedule = schedule if schedule is not None else constant_schedule(spec, task, generations, noise)
+    generations = int(schedule.phase_of.shape[0])
+    runs = [{"algorithm": config.name, "config": c, "replicate": r, "params": config.params}
+            for c, config in enumerate(configs) for r in range(replicates)]
     sharding = run_sharding(devices)
-    n_dev = sharding.mesh.size
     parts, finals, timings = {}, [], {"compile_s": 0.0, "run_s": 0.0}
-    for members in groups.values():
-        members_cfg = [configs[c] for c in members]
-        static = run_static(members_cfg[0], members_cfg, spec, steps)
-        module = members_cfg[0].module
-        stacked = [module.make_params(cfg.params) for cfg in members_cfg for _ in range(replicates)]
-        algo_params = jax.tree.map(lambda *xs: jnp.stack(xs), *stacked)
-        keys = jax.vmap(lambda r: jax.random.fold_in(root, r))(jnp.tile(jnp.arange(replicates), len(members)))
-        (keys, algo_params), count = pad_runs((keys, algo_params), n_dev)
-        keys, algo_params = shard_runs((keys, algo_params), sharding)
-        start = time.perf_counter()
-        compiled = _run_group.lower(keys, algo_params, params, task_params, static, generations,
-                                    keep_state).compile()
-        timings["compile_s"] += time.perf_counter() - start
-        start = time.perf_counter()
-        final, records = jax.block_until_ready(compiled(keys, algo_params, params, task_params))
-        timings["run_s"] += time.perf_counter() - start
-        records = {k: np.asarray(v)[:count] for k, v in records._asdict().items()}
+    for members in compile_groups(configs):
+        group = [configs[c] for c in members]
+        static = run_static(group, spec, steps)
+        keys, algo_params = run_inputs([c for c in group for _ in range(replicates)],
+                                       list(range(replicates)) * len(group), seed)
+        records, final, t = execute(static, keys, algo_params, schedule, sharding, keep_state=keep_state)
+        timings["compile_s"] += t["compile_s"]
+        timings["run_s"] += t["run_s"]
         for i, c in enumerate(members):
             parts[c] = {k: v[i * replicates:(i + 1) * replicates] for k, v in records.items()}
         if keep_state:
-            finals.append(jax.tree.map(lambda x: np.asarray(x)[:count], final))
+            finals.append(final)
     merged = {k: np.concatenate([parts[c][k] for c in range(len(configs))]) for k in parts[0]}
-    timings["runs"] = len(runs)
-    timings["devices"] = n_dev
-    timings["control_steps_per_s"] = len(runs) * generations * steps / max(timings["run_s"], 1e-9)
+    timings.update(runs=len(runs), devices=sharding.mesh.size,
+                   control_steps_per_s=len(runs) * generations * steps / max(timings["run_s"], 1e-9))
     return Results(runs, merged, finals if keep_state else None, timings)
 
 
-__all__ = ["Results", "configure", "run"]
+__all__ = ["Results", "configure", "execute", "run"]

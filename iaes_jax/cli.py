@@ -68,6 +68,24 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, help="write the records to this .npz file")
     run.add_argument("--force", action="store_true", help="replace an existing --out file")
 
+    sw = sub.add_parser("sweep", help="run a sweep file into a result store (resumable)")
+    sw.add_argument("file", help="sweep file (see sweeps/)")
+    sw.add_argument("--out", default=None, help="result store directory (required unless --dry-run)")
+    sw.add_argument("--dry-run", action="store_true", help="print the runs, compile groups and an estimate")
+    sw.add_argument("--devices", type=int, default=None, help="CPU host devices (default: one per core)")
+    sw.add_argument("--chunk-runs", type=int, default=2048, help="at most this many runs per compiled batch")
+    sw.add_argument("--force", action="store_true", help="replace a store that holds a different sweep")
+    sw.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    sw.add_argument("--process-id", type=int, default=None, help="this process (default $JAX_PROCESS_ID or 0)")
+    sw.add_argument("--num-processes", type=int, default=None,
+                    help="processes sharing the sweep (default $JAX_NUM_PROCESSES or 1)")
+    sw.add_argument("--coordinator", default=None,
+                    help="HOST:PORT of process 0 (default $JAX_COORDINATOR_ADDRESS)")
+
+    rr = sub.add_parser("rerun", help="re-run one run of a store alone and compare its records")
+    rr.add_argument("store", help="result store directory")
+    rr.add_argument("run_id", type=int, help="run id (see the store's manifest.json)")
+
     prm = sub.add_parser("params", help="list an algorithm's parameters and defaults")
     prm.add_argument("algo", help="one-plus-one, iaes or iaes-hof")
     return parser
@@ -91,6 +109,10 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_run(args)
         if args.command == "params":
             return cmd_params(args)
+        if args.command == "sweep":
+            return cmd_sweep(args)
+        if args.command == "rerun":
+            return cmd_rerun(args)
     except (SpecError, ValueError) as exc:
         print(f"iaes {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -315,3 +337,91 @@ def cmd_params(args) -> int:
     for key, default, doc in parameter_table(args.algo):
         print(f"{key:20s} {default!s:10s} {doc}")
     return 0
+
+
+def _processes(args):
+    """``(process_id, num_processes, coordinator)`` from the flags or JAX's environment variables."""
+    import os
+
+    pid = args.process_id if args.process_id is not None else int(os.environ.get("JAX_PROCESS_ID", 0))
+    n = args.num_processes if args.num_processes is not None else int(os.environ.get("JAX_NUM_PROCESSES", 1))
+    coordinator = args.coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS")
+    if n < 1 or not 0 <= pid < n:
+        raise ValueError(f"--process-id / --num-processes: expected 0 <= process id < processes, got {pid} of {n}")
+    if n > 1 and not coordinator:
+        raise ValueError("--coordinator: expected HOST:PORT of process 0 when --num-processes > 1")
+    return pid, n, coordinator
+
+
+def cmd_sweep(args) -> int:
+    from .sweep.spec import load_sweep
+
+    spec = load_sweep(args.file)  # the whole file is validated before anything else
+    pid, n_proc, coordinator = _processes(args)
+    if args.dry_run:
+        import jax
+
+        from .sweep.runner import dry_run_report
+
+        print(dry_run_report(spec, args.chunk_runs, jax.local_device_count()))
+        return 0
+    if not args.out:
+        raise ValueError("--out: expected a result store directory (or --dry-run)")
+    if n_proc > 1:
+        import jax
+
+        jax.distributed.initialize(coordinator_address=coordinator, num_processes=n_proc, process_id=pid)
+    from .sweep.runner import run_sweep
+
+    result = run_sweep(spec, args.out, chunk_runs=args.chunk_runs, force=args.force, process_id=pid,
+                       num_processes=n_proc, progress=not args.no_progress)
+    if pid != 0:
+        print(f"process {pid}: {len(result['chunks'])} chunk(s) written to {args.out}")
+        return 0
+    if result["status"] != "complete":
+        print(f"{args.out}: incomplete ({len(result['missing_chunks'])} chunks missing); re-run to resume",
+              file=sys.stderr)
+        return 1
+    report_store(args.out)
+    return 0
+
+
+def report_store(root) -> None:
+    """Print a store's summary table and write its learning curves to ``ROOT/curves.png``."""
+    from pathlib import Path
+
+    from .analysis.curves import plot_curves
+    from .analysis.summary import group_rows, markdown
+    from .sweep.store import open_store
+
+    store = open_store(root)
+    labels = [run_label(r) for r in store.runs]
+    sweep = store.manifest["sweep"]
+    t = store.manifest["timings"]
+    print(f"{sweep['name']}: {len(store.runs)} runs, {sweep['generations']} generations, arena {sweep['arena']}, "
+          f"task {sweep['task']}" + (f", phases start at {store.phase_starts}" if store.phase_starts else ""))
+    print(markdown(group_rows(labels, store.records, store.generations), store.generations))
+    rate = t.get("control_steps_per_s_compute")
+    print(f"wall {t['wall_s_process0']:.1f} s (compile {t['compile_s']:.1f} s)"
+          + (f", {rate:,.0f} control steps/s while computing" if rate else ""))
+    out = Path(root) / "curves.png"
+    plot_curves(labels, store.records["fitness"], str(out), f"{sweep['name']}: mean fitness, 95 % band",
+                phase_starts=store.phase_starts)
+    print(f"wrote {out}")
+
+
+def run_label(run: dict) -> str:
+    point = ", ".join(f"{k}={v}" for k, v in run["point"].items())
+    return f"{run['entry']} {point}".strip()
+
+
+def cmd_rerun(args) -> int:
+    from .sweep.runner import rerun
+
+    identical, fields, run = rerun(args.store, args.run_id)
+    print(f"run {args.run_id}: {run_label(run)}, replicate {run['replicate']}")
+    if identical:
+        print(f"identical: all {len(fields)} record fields match the store bit for bit")
+        return 0
+    print("DIFFERENT: " + ", ".join(k for k, same in fields.items() if not same))
+    return 1

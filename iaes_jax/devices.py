@@ -31,7 +31,7 @@ def use_host_devices(n: int | None = None) -> None:
         import jax
 
         if jax.device_count() != n and jax.default_backend() == "cpu":
-            raise RuntimeError(f"jax already started with {jax.device_count()} devices; "
+            raise ValueError(f"jax already started with {jax.device_count()} devices; "
                                f"set XLA_FLAGS='{wanted}' before importing jax")
         return
     os.environ["XLA_FLAGS"] = wanted

@@ -1,6 +1,7 @@
 """One lifelong run: ``lax.scan`` over generations (ALGORITHMS.md sections 3-5).
 
-Each generation: read the epitope where the robot stands, let the algorithm pick
+Each generation: take the arena and task parameters of its phase (see
+``schedule``), read the epitope where the robot stands, let the algorithm pick
 (and, for iAES, recognise or create the active region), roll the robot out for T
 control steps from where it is (no reset), compute F, update, and record a few
 numbers. The start pose is drawn collision-free from the run key; generation g
@@ -18,12 +19,12 @@ import jax.numpy as jnp
 
 from .algos import FAMILIES
 from .algos.common import generation_keys
-from .arena.model import ArenaParams, ArenaStatic
+from .arena.model import ArenaStatic
 from .arena.placement import random_free_pose
 from .arena.sensors import sense
 from .controller import NetSpec
 from .rollout import rollout
-from .tasks import TaskParams
+from .schedule import Schedule
 
 
 @dataclass(frozen=True)
@@ -61,16 +62,20 @@ class Record(NamedTuple):
     y: jnp.ndarray  # float32 m
 
 
-def lifelong_run(run_key, algo_params, arena: ArenaParams, task: TaskParams, static: RunStatic,
-                 generations: int):
-    """Run ``generations`` generations: ``(final (pose [3], algorithm state), records)``."""
+def lifelong_run(run_key, algo_params, schedule: Schedule, static: RunStatic):
+    """Run one generation per entry of ``schedule.phase_of``, each with its phase's arena and
+    task parameters: ``(final (pose [3], algorithm state), records)``."""
     family = FAMILIES[static.family]
     keys0 = generation_keys(run_key, 0)
-    pose = random_free_pose(keys0.start, arena, static.arena)
+    first = jax.tree.map(lambda x: x[0], schedule.arena)
+    pose = random_free_pose(keys0.start, first, static.arena)
     state = family.init(keys0, algo_params, static.algo)
 
-    def generation(carry, g):
+    def generation(carry, xs):
         pose, state = carry
+        g, phase = xs
+        arena = jax.tree.map(lambda x: x[phase], schedule.arena)
+        task = jax.tree.map(lambda x: x[phase], schedule.task)
         keys = generation_keys(run_key, g)
         z = jax.random.normal(keys.sense, (static.arena.n_inputs,), jnp.float32)
         epitope = sense(pose, z, arena, static.arena)
@@ -88,4 +93,5 @@ def lifelong_run(run_key, algo_params, arena: ArenaParams, task: TaskParams, sta
         )
         return (ev.pose, state), record
 
-    return jax.lax.scan(generation, (pose, state), jnp.arange(generations))
+    generations = schedule.phase_of.shape[0]
+    return jax.lax.scan(generation, (pose, state), (jnp.arange(generations), schedule.phase_of))

@@ -16,9 +16,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-
-class SpecError(ValueError):
-    """A file that does not describe a valid arena (or sweep); the message says where and why."""
+from ..schema import SpecError, Table
 
 
 # ----------------------------------------------------------------------------
@@ -148,119 +146,28 @@ def load_arena(name_or_path: str | Path) -> ArenaSpec:
     return parse_arena(data, str(path))
 
 
-# ----------------------------------------------------------------------------
-# validation helpers
-
-
-class Table:
-    """A TOML table being read: every key must be consumed, each read is checked.
-
-    ``Table(data, file, prefix)``; ``get_*`` read and check one key; ``done()``
-    fails on keys that were never read (typos)."""
-
-    def __init__(self, data: dict, file: str, prefix: str = ""):
-        if not isinstance(data, dict):
-            raise SpecError(f"{file}: key '{prefix or '<top>'}': expected a table, got {_show(data)}")
-        self.data, self.file, self.prefix = data, file, prefix
-        self.seen: set[str] = set()
-
-    def key(self, name: str) -> str:
-        return f"{self.prefix}.{name}" if self.prefix else name
-
-    def fail(self, name: str, expected: str, got=None) -> SpecError:
-        tail = "" if got is None else f", got {_show(got)}"
-        return SpecError(f"{self.file}: key '{self.key(name)}': expected {expected}{tail}")
-
-    def raw(self, name: str, default=None, required: bool = True):
-        self.seen.add(name)
-        if name not in self.data:
-            if required:
-                raise SpecError(f"{self.file}: missing key '{self.key(name)}'")
-            return default
-        return self.data[name]
-
-    def table(self, name: str) -> "Table":
-        return Table(self.raw(name), self.file, self.key(name))
-
-    def tables(self, name: str, required: bool = True) -> list["Table"]:
-        value = self.raw(name, [], required)
-        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-            raise self.fail(name, "an array of tables ([[...]])", value)
-        return [Table(v, self.file, f"{self.key(name)}[{i}]") for i, v in enumerate(value)]
-
-    def string(self, name: str, default: str | None = None) -> str:
-        value = self.raw(name, default, default is None)
-        if not isinstance(value, str):
-            raise self.fail(name, "a string", value)
-        return value
-
-    def boolean(self, name: str) -> bool:
-        value = self.raw(name)
-        if not isinstance(value, bool):
-            raise self.fail(name, "true or false", value)
-        return value
-
-    def number(self, name: str, lo: float | None = None, hi: float | None = None,
-               lo_open: bool = False, default: float | None = None) -> float:
-        value = self.raw(name, default, default is None)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.fail(name, "a finite number", value)
-        value = float(value)
-        if lo is not None and (value < lo or (lo_open and value == lo)):
-            raise self.fail(name, f"a number {'>' if lo_open else '>='} {lo:g}", value)
-        if hi is not None and value > hi:
-            raise self.fail(name, f"a number <= {hi:g}", value)
-        return value
-
-    def integer(self, name: str, lo: int) -> int:
-        value = self.raw(name)
-        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-            raise self.fail(name, f"an integer >= {lo}", value)
-        return value
-
-    def vector(self, name: str, n: int, positive: bool = False) -> tuple[float, ...]:
-        value = self.raw(name)
-        ok = (isinstance(value, list) and len(value) == n
-              and all(not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-                      for v in value))
-        if ok and positive:
-            ok = all(v > 0 for v in value)
-        if not ok:
-            what = "positive numbers" if positive else "numbers"
-            raise self.fail(name, f"a list of {n} {what}", value)
-        return tuple(float(v) for v in value)
-
-    def lookup(self, name: str, input_name: str) -> Lookup:
-        value = self.raw(name)
-        rows_ok = (isinstance(value, list) and len(value) >= 2 and all(
-            isinstance(r, list) and len(r) == 3
-            and all(not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in r)
-            for r in value))
-        if not rows_ok:
-            raise self.fail(name, f"a list of at least 2 rows [{input_name}, value, relative noise std]", value)
-        inputs, values, noise = (tuple(float(r[i]) for r in value) for i in range(3))
-        if any(b <= a for a, b in zip(inputs, inputs[1:])):
-            raise self.fail(name, f"a monotonic lookup table: {input_name} strictly increasing", list(inputs))
-        steps = [b - a for a, b in zip(values, values[1:])]
-        if not (all(s <= 0 for s in steps) or all(s >= 0 for s in steps)) or values[0] == values[-1]:
-            raise self.fail(name, "a monotonic lookup table: values all non-increasing or all non-decreasing",
-                            list(values))
-        if any(v < 0 for v in noise):
-            raise self.fail(name, "relative noise std >= 0 in every row", list(noise))
-        if inputs[0] < 0:
-            raise self.fail(name, f"{input_name} >= 0", inputs[0])
-        return Lookup(inputs, values, noise)
-
-    def done(self) -> None:
-        unknown = sorted(set(self.data) - self.seen)
-        if unknown:
-            known = ", ".join(sorted(self.seen))
-            raise SpecError(f"{self.file}: unknown key '{self.key(unknown[0])}': expected one of {known}")
-
-
-def _show(value) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+def parse_lookup(table: Table, name: str, input_name: str) -> Lookup:
+    """A lookup table key: rows [input, value, relative noise], inputs strictly increasing,
+    values monotonic, noise >= 0."""
+    value = table.raw(name)
+    rows_ok = (isinstance(value, list) and len(value) >= 2 and all(
+        isinstance(r, list) and len(r) == 3
+        and all(not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in r)
+        for r in value))
+    if not rows_ok:
+        raise table.fail(name, f"a list of at least 2 rows [{input_name}, value, relative noise std]", value)
+    inputs, values, noise = (tuple(float(r[i]) for r in value) for i in range(3))
+    if any(b <= a for a, b in zip(inputs, inputs[1:])):
+        raise table.fail(name, f"a monotonic lookup table: {input_name} strictly increasing", list(inputs))
+    steps = [b - a for a, b in zip(values, values[1:])]
+    if not (all(s <= 0 for s in steps) or all(s >= 0 for s in steps)) or values[0] == values[-1]:
+        raise table.fail(name, "a monotonic lookup table: values all non-increasing or all non-decreasing",
+                        list(values))
+    if any(v < 0 for v in noise):
+        raise table.fail(name, "relative noise std >= 0 in every row", list(noise))
+    if inputs[0] < 0:
+        raise table.fail(name, f"{input_name} >= 0", inputs[0])
+    return Lookup(inputs, values, noise)
 
 
 def box_corners(center, size, angle) -> list[tuple[float, float]]:
@@ -336,7 +243,7 @@ def parse_arena(data: dict, file: str = "<arena>") -> ArenaSpec:
                         f"most radius/4 = {radius / 4:.4g} m per sub-step, got {step:.4g} m")
 
     ir = top.table("ir")
-    ir_lookup = ir.lookup("lookup", "distance (m)")
+    ir_lookup = parse_lookup(ir, "lookup", "distance (m)")
     ir_normalise_max = ir.number("normalise_max", 0.0, lo_open=True)
     ir_noise_scale = ir.number("noise_scale", 0.0)
     sensors = []
@@ -352,7 +259,7 @@ def parse_arena(data: dict, file: str = "<arena>") -> ArenaSpec:
     if height >= light_position[2]:
         raise ls.fail("height", f"a height below the light ({light_position[2]:g} m)", height)
     elevation = math.radians(ls.number("elevation_deg", -90.0, 90.0))
-    light_lookup = ls.lookup("lookup", "irradiance (W/m^2)")
+    light_lookup = parse_lookup(ls, "lookup", "irradiance (W/m^2)")
     light_normalise_scale = ls.number("normalise_scale", 0.0, lo_open=True)
     light_normalise_invert = ls.boolean("normalise_invert")
     light_noise_scale = ls.number("noise_scale", 0.0)

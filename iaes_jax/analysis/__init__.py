@@ -1,0 +1,1 @@
+"""What researchers publish from runs: summary tables and learning curves."""

@@ -1,0 +1,274 @@
+"""Running a sweep into a result store: compile groups, chunks, resume, several processes.
+
+Runs sharing a compile group (algorithm family + capacities) run as one jitted,
+vmapped program per chunk of at most ``chunk_runs`` runs (every chunk of a group
+is padded to the same size, so a group compiles once), sharded over the local
+devices. Chunk ``i`` belongs to process ``i % num_processes``; each process
+writes its chunks into the same store. Chunks already in the store are skipped,
+so re-running the same command resumes an interrupted sweep.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..batch import compile_groups, execute, run_inputs, run_static
+from ..schedule import phase_starts
+from . import store as st
+from .spec import SweepSpec, parse_sweep
+
+
+def plan(spec: SweepSpec, chunk_runs: int):
+    """``(runs, groups, chunks)``: the runs table with group and chunk of each run, the compile
+    groups and the chunks (lists of run ids), all plain JSON data."""
+    if chunk_runs < 1:
+        raise ValueError(f"--chunk-runs: expected an integer >= 1, got {chunk_runs}")
+    runs = spec.runs
+    groups, chunks = [], []
+    for g, members in enumerate(compile_groups(spec.configs)):
+        first = spec.configs[members[0]]
+        ids = [r["id"] for r in runs if r["config"] in members]
+        size = min(chunk_runs, len(ids))
+        groups.append({"id": g, "family": first.family, "capacities": dict(first.capacities),
+                       "configs": members, "runs": len(ids), "chunk_size": size})
+        for start in range(0, len(ids), size):
+            chunk = {"id": len(chunks), "group": g, "runs": ids[start:start + size]}
+            for i in chunk["runs"]:
+                runs[i].update(group=g, chunk=chunk["id"])
+            chunks.append(chunk)
+    for run in runs:
+        config = spec.configs[run["config"]]
+        run["params"] = config.params
+        run["capacities"] = dict(config.capacities)
+    return runs, groups, chunks
+
+
+def build_manifest(spec: SweepSpec, chunk_runs: int) -> dict:
+    runs, groups, chunks = plan(spec, chunk_runs)
+    return {
+        "format": st.FORMAT, "fingerprint": spec.fingerprint(), "status": "running",
+        "sweep": {**spec.resolved(), "description": spec.description, "source": spec.source},
+        "sweep_text": spec.sweep_text, "chunk_runs": chunk_runs,
+        "phase_starts": phase_starts(spec.schedule()),
+        "runs": runs, "groups": groups, "chunks": chunks, "versions": st.versions(),
+    }
+
+
+def spec_from_manifest(manifest: dict) -> SweepSpec:
+    """The sweep of a store, rebuilt from the texts it keeps (no outside file needed)."""
+    sweep = manifest["sweep"]
+    return parse_sweep(manifest["sweep_text"], sweep["source"], arena_text=sweep["arena_text"])
+
+
+class Progress:
+    """Chunks and runs done, runs per second, time left; one line per chunk on stderr."""
+
+    def __init__(self, total_chunks: int, total_runs: int, done_chunks: int, done_runs: int, enabled: bool):
+        self.total_chunks, self.total_runs = total_chunks, total_runs
+        self.chunks, self.runs = done_chunks, done_runs
+        self.start, self.new_runs, self.enabled = time.perf_counter(), 0, enabled
+        self.tty = enabled and sys.stderr.isatty()
+
+    def update(self, runs: int) -> None:
+        self.chunks += 1
+        self.runs += runs
+        self.new_runs += runs
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.start
+        rate = self.new_runs / max(elapsed, 1e-9)
+        left = (self.total_runs - self.runs) / rate if rate > 0 else float("nan")
+        width = 24
+        filled = int(width * self.runs / max(self.total_runs, 1))
+        bar = "#" * filled + "." * (width - filled)
+        line = (f"[{bar}] chunks {self.chunks}/{self.total_chunks}, runs {self.runs}/{self.total_runs}, "
+                f"{rate:.1f} runs/s, {_clock(left)} left")
+        print(("\r" + line) if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.tty:
+            print(file=sys.stderr)
+
+
+def _clock(seconds: float) -> str:
+    if not np.isfinite(seconds):
+        return "--:--"
+    m, s = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m:02d}:{s:02d}"
+
+
+def run_sweep(spec: SweepSpec, out: str | Path, chunk_runs: int = 2048, force: bool = False,
+              process_id: int = 0, num_processes: int = 1, progress: bool = True,
+              wait_timeout: float = 6 * 3600.0, stop_after: int | None = None) -> dict:
+    """Run (or resume) ``spec`` into the store ``out``; returns the final manifest (process 0)
+    or this process's report. ``stop_after`` chunks computed, stop (for tests of resuming)."""
+    import jax
+
+    from ..devices import run_sharding
+
+    root = Path(out)
+    manifest = build_manifest(spec, chunk_runs)
+    if process_id == 0:
+        state = st.prepare(root, manifest, force)
+    else:
+        state = _wait_for_manifest(root, manifest["fingerprint"], wait_timeout)
+    stored = st.read_manifest(root)
+    if stored["chunk_runs"] != chunk_runs:  # resuming: the store's chunking wins
+        manifest = build_manifest(spec, stored["chunk_runs"])
+    chunks = manifest["chunks"]
+    mine = [c for c in chunks if c["id"] % num_processes == process_id]
+    todo = [c for c in mine if not st.chunk_done(root, c["id"])]
+    done_runs = sum(len(c["runs"]) for c in mine if c not in todo)
+    bar = Progress(len(mine), sum(len(c["runs"]) for c in mine), len(mine) - len(todo), done_runs, progress)
+    schedule = spec.schedule()
+    sharding = run_sharding()
+    statics = {}
+    session = {"started": time.time(), "state": state, "devices": [str(d) for d in sharding.mesh.devices.flat],
+               "backend": jax.default_backend(), "chunks": [], "compile_s": 0.0, "run_s": 0.0}
+    wall = time.perf_counter()
+    for n, chunk in enumerate(todo):
+        if stop_after is not None and n >= stop_after:
+            break
+        group = manifest["groups"][chunk["group"]]
+        if group["id"] not in statics:
+            statics[group["id"]] = run_static([spec.configs[c] for c in group["configs"]], spec.arena, spec.steps)
+        runs = [manifest["runs"][i] for i in chunk["runs"]]
+        keys, algo_params = run_inputs([spec.configs[r["config"]] for r in runs], [r["replicate"] for r in runs],
+                                       spec.seed)
+        records, _, t = execute(statics[group["id"]], keys, algo_params, schedule, sharding,
+                                pad_to=group["chunk_size"])
+        meta = {"process": process_id, "devices": session["devices"], **t}
+        st.write_chunk(root, chunk["id"], chunk["runs"], records, meta)
+        session["chunks"].append(chunk["id"])
+        session["compile_s"] += t["compile_s"]
+        session["run_s"] += t["run_s"]
+        bar.update(len(runs))
+    bar.close()
+    session["wall_s"] = time.perf_counter() - wall
+    _record_session(root, process_id, session)
+    if process_id != 0:
+        return session
+    return finalise(root, manifest, num_processes, wait_timeout if stop_after is None else 0.0)
+
+
+def _wait_for_manifest(root: Path, fingerprint: str, timeout: float) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if st.read_manifest(root)["fingerprint"] == fingerprint:
+                return "joined"
+        except (st.StoreError, json.JSONDecodeError):
+            pass
+        time.sleep(0.2)
+    raise st.StoreError(f"{root}: process 0 did not create the store within {timeout:.0f} s")
+
+
+def _record_session(root: Path, process_id: int, session: dict) -> None:
+    path = root / "processes" / f"process-{process_id}.json"
+    previous = json.loads(path.read_text())["sessions"] if path.is_file() else []
+    st.write_json(path, {"process": process_id, "sessions": previous + [session]})
+
+
+def finalise(root: Path, manifest: dict, num_processes: int, wait_timeout: float) -> dict:
+    """Process 0: wait for every chunk, then write the manifest with status, processes and timings."""
+    deadline = time.monotonic() + wait_timeout
+    while True:
+        missing = [c["id"] for c in manifest["chunks"] if not st.chunk_done(root, c["id"])]
+        if not missing or time.monotonic() >= deadline:
+            break
+        time.sleep(0.5)
+    processes = []
+    for path in sorted((root / "processes").glob("process-*.json")):
+        processes.append(json.loads(path.read_text()))
+    compute = sum(s["run_s"] for p in processes for s in p["sessions"])
+    compile_s = sum(s["compile_s"] for p in processes for s in p["sessions"])
+    wall = sum(s["wall_s"] for p in processes for s in p["sessions"] if p["process"] == 0)
+    runs = len(manifest["runs"])
+    steps = runs * manifest["sweep"]["generations"] * manifest["sweep"]["steps"]
+    final = {**manifest, "status": "incomplete" if missing else "complete", "missing_chunks": missing,
+             "num_processes": num_processes, "processes": processes,
+             "timings": {"wall_s_process0": wall, "compile_s": compile_s, "run_s": compute,
+                         "runs_per_s": runs / wall if wall and not missing else None,
+                         "control_steps_per_s_compute": steps / compute if compute and not missing else None}}
+    st.write_json(root / st.MANIFEST, final)
+    return final
+
+
+def rerun(root: str | Path, run_id: int):
+    """Re-run one run of a store alone: ``(identical, {field: bool}, run)``."""
+    from ..batch import execute as run_batch
+
+    store = st.open_store(root, allow_partial=True)
+    manifest = store.manifest
+    if not 0 <= run_id < len(manifest["runs"]):
+        raise st.StoreError(f"{root}: no run {run_id}: expected an id in 0..{len(manifest['runs']) - 1}")
+    run = manifest["runs"][run_id]
+    rows = [i for i, r in enumerate(store.runs) if r["id"] == run_id]
+    if not rows:
+        raise st.StoreError(f"{root}: run {run_id} is in chunk {run['chunk']}, which is not finished yet")
+    spec = spec_from_manifest(manifest)
+    config = spec.configs[run["config"]]
+    static = run_static([spec.configs[c] for c in manifest["groups"][run["group"]]["configs"]], spec.arena,
+                        spec.steps)
+    keys, algo_params = run_inputs([config], [run["replicate"]], spec.seed)
+    records, _, _ = run_batch(static, keys, algo_params, spec.schedule())
+    same = {k: bool(np.array_equal(records[k][0], store.records[k][rows[0]])) for k in records}
+    return all(same.values()), same, run
+
+
+# rough CPU throughput of a lifelong run per device (control steps/s), from `iaes bench` on a
+# 2-core machine; used only for the dry run's estimate
+_STEPS_PER_S_PER_DEVICE = 5e5
+_COMPILE_S_PER_GROUP = 8.0
+_RECORD_BYTES_PER_GENERATION = 59  # the fields of lifelong.Record
+
+
+def state_bytes(run) -> int:
+    """Bytes of one run's algorithm state (float32 / int32 leaves, bools as bytes)."""
+    caps = run["capacities"]
+    if not caps:  # (1+1): champion, mutant, a few scalars
+        return 2 * 42 * 4 + 16
+    k, h = caps["max_regions"], caps["hof_capacity"]
+    p, e = 42, 4
+    lc, lm = run["params"]["lambda_ch"], run["params"]["lambda_mut"]
+    per_region = 4 * (e + p + 1 + lm + 1 + 1 + 1) + 1 + 1 + h * (1 + 4 * (p + 1 + 1 + lc + 1))
+    return k * per_region
+
+
+def dry_run_report(spec: SweepSpec, chunk_runs: int, devices: int) -> str:
+    """What ``iaes sweep`` would do: runs, compile groups, chunks, and an estimate of time and memory."""
+    runs, groups, chunks = plan(spec, chunk_runs)
+    lines = [f"sweep '{spec.name}' ({spec.source}): arena {spec.arena.name}, task {spec.task}, "
+             f"{spec.generations} generations x {spec.steps} control steps, {spec.replicates} replicates, "
+             f"seed {spec.seed}, noise {'on' if spec.noise else 'off'}"]
+    if len(spec.phases) > 1:
+        lines.append("phases: " + "; ".join(
+            f"{p.generations} gens {p.task}" + (" " + ", ".join(f"{k}={v}" for k, v in p.changes.items())
+                                                if p.changes else "") for p in spec.phases))
+    lines.append(f"runs: {len(runs)}")
+    for c, config in enumerate(spec.configs):
+        point = ", ".join(f"{k}={v}" for k, v in spec.points[c].items()) or "-"
+        algo = f"({config.name})"
+        lines.append(f"  config {c:3d}: {spec.entries[spec.config_entry[c]].name:16s} {algo:15s} "
+                     f"{point:28s} x {spec.replicates} replicates")
+    lines.append(f"compile groups: {len(groups)}")
+    peak = 0
+    for g in groups:
+        caps = ", ".join(f"{k}={v}" for k, v in g["capacities"].items()) or "no archive"
+        n_chunks = sum(1 for c in chunks if c["group"] == g["id"])
+        member = next(r for r in runs if r["group"] == g["id"])
+        per_run = state_bytes(member) + spec.generations * _RECORD_BYTES_PER_GENERATION
+        peak = max(peak, g["chunk_size"] * per_run * 2)
+        lines.append(f"  group {g['id']}: {g['family']} ({caps}): {g['runs']} runs in {n_chunks} chunk(s) of "
+                     f"{g['chunk_size']} runs")
+    steps = len(runs) * spec.generations * spec.steps
+    seconds = steps / (_STEPS_PER_S_PER_DEVICE * devices) + _COMPILE_S_PER_GROUP * len(groups)
+    lines.append(f"estimate (rough, CPU): {steps:.3g} control steps, about {_clock(seconds)} on {devices} device(s) "
+                 f"including ~{_COMPILE_S_PER_GROUP:.0f} s compile per group; peak memory about "
+                 f"{(peak + 400e6) / 2**20:.0f} MiB (one chunk's state and records, twice, plus jax)")
+    return "\n".join(lines)

@@ -1,0 +1,230 @@
+"""Sweep files: parse, validate and expand a ``sweeps/*.toml`` into runs.
+
+The whole file is checked before any compute: unknown keys, unknown algorithms,
+empty grids, out-of-range values (each grid value against every entry that has
+the parameter), phases that do not add up to the generations. Each error names
+the file, the key and what was expected.
+
+Expansion order (the run ids): algorithm entries in file order; for each, the
+cartesian product of the grid keys its algorithm has (grid order, values in list
+order); then the replicates.
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..algos import AlgoConfig, ConfigError, canonical_name, configure, parameter_table
+from ..arena.spec import ArenaSpec, builtin_arenas, parse_arena
+from ..schedule import PHASE_KEYS, Schedule, make_schedule, phase_params
+from ..schema import SpecError, Table
+from ..tasks import TASKS
+
+
+@dataclass(frozen=True)
+class Entry:
+    name: str
+    algorithm: str
+    params: dict
+
+
+@dataclass(frozen=True)
+class Phase:
+    generations: int
+    task: str
+    changes: dict
+
+
+@dataclass
+class SweepSpec:
+    """A validated sweep with its expansion."""
+
+    name: str
+    description: str
+    source: str
+    sweep_text: str  # the file as written
+    arena_name: str
+    arena_text: str  # the arena file's text, so a store does not depend on it later
+    arena: ArenaSpec
+    task: str
+    generations: int
+    replicates: int
+    seed: int
+    steps: int
+    noise: bool
+    entries: list[Entry]
+    grid: dict[str, list]
+    phases: list[Phase]
+    configs: list[AlgoConfig] = field(default_factory=list)  # one per (entry, grid point)
+    points: list[dict] = field(default_factory=list)  # the grid point of each config
+    config_entry: list[int] = field(default_factory=list)  # entry index of each config
+
+    @property
+    def runs(self) -> list[dict]:
+        """One entry per run: id, entry, algorithm, grid point, replicate, config index."""
+        out = []
+        for c, config in enumerate(self.configs):
+            for r in range(self.replicates):
+                out.append({"id": len(out), "entry": self.entries[self.config_entry[c]].name,
+                            "algorithm": config.name, "point": self.points[c], "replicate": r, "config": c})
+        return out
+
+    def schedule(self) -> Schedule:
+        phases = []
+        for i, phase in enumerate(self.phases):
+            arena, task = phase_params(self.arena, phase.task, phase.changes, self.noise,
+                                       f"{self.source}: phases[{i}]")
+            phases.append((phase.generations, arena, task))
+        return make_schedule(phases)
+
+    def resolved(self) -> dict:
+        """Everything that determines the results, as plain JSON data."""
+        return {
+            "name": self.name, "arena": self.arena_name, "arena_text": self.arena_text, "task": self.task,
+            "generations": self.generations, "replicates": self.replicates, "seed": self.seed,
+            "steps": self.steps, "noise": self.noise,
+            "algorithms": [{"name": e.name, "algorithm": e.algorithm, "params": e.params} for e in self.entries],
+            "grid": self.grid,
+            "phases": [{"generations": p.generations, "task": p.task, **p.changes} for p in self.phases],
+        }
+
+    def fingerprint(self) -> str:
+        text = json.dumps(self.resolved(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _arena_text(name: str, base: Path, file: str) -> tuple[str, str]:
+    arenas = builtin_arenas()
+    if name in arenas:
+        return name, Path(arenas[name]).read_text()
+    for candidate in (base / name, Path(name)):
+        if candidate.is_file():
+            return str(candidate), candidate.read_text()
+    raise SpecError(f"{file}: key 'arena': expected one of {', '.join(arenas)} or a path to an arena "
+                    f".toml file, got '{name}'")
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"{path}: no such sweep file")
+    return parse_sweep(path.read_text(), str(path), path.parent)
+
+
+def parse_sweep(text: str, file: str, base: Path | None = None, arena_text: str | None = None) -> SweepSpec:
+    """Validate a sweep file's text; ``arena_text`` (as stored in a result store) overrides the arena file."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{file}: not valid TOML: {exc}") from None
+    top = Table(data, file)
+    name = top.string("name")
+    description = top.string("description", "")
+    arena_name = top.string("arena")
+    if arena_text is None:
+        arena_name, arena_text = _arena_text(arena_name, base or Path("."), file)
+    arena = parse_arena(tomllib.loads(arena_text), arena_name)
+    task = top.string("task")
+    if task not in TASKS:
+        raise top.fail("task", f"one of {', '.join(TASKS)}", task)
+    generations = _integer(top, "generations", 1)
+    replicates = _integer(top, "replicates", 1)
+    seed = _integer(top, "seed", 0)
+    steps = _integer(top, "steps", 1, default=20)
+    noise = top.raw("noise", True, required=False)
+    if not isinstance(noise, bool):
+        raise top.fail("noise", "true or false", noise)
+
+    entries = []
+    for t in top.tables("algorithms"):
+        entry_name = t.string("name")
+        algorithm = t.string("algorithm")
+        try:
+            algorithm = canonical_name(algorithm)
+        except ConfigError as exc:
+            raise SpecError(f"{file}: key '{t.key('algorithm')}': {exc}") from None
+        params = t.raw("params", {}, required=False)
+        if not isinstance(params, dict):
+            raise t.fail("params", "a table of parameter values", params)
+        t.done()
+        if any(e.name == entry_name for e in entries):
+            raise t.fail("name", "a name no other entry has", entry_name)
+        try:
+            configure(algorithm, params, where=f"{file}: key '{t.key('params')}'")
+        except ConfigError as exc:
+            raise SpecError(str(exc)) from None
+        entries.append(Entry(entry_name, algorithm, dict(params)))
+    if not entries:
+        raise top.fail("algorithms", "at least one [[algorithms]] entry")
+
+    grid_raw = top.raw("grid", {}, required=False)
+    if not isinstance(grid_raw, dict):
+        raise top.fail("grid", "a table of parameter lists", grid_raw)
+    keys_of = {e.name: {k for k, _, _ in parameter_table(e.algorithm)} for e in entries}
+    grid = {}
+    for key, values in grid_raw.items():
+        where = f"grid.{key}"
+        if not isinstance(values, list) or not values:
+            raise SpecError(f"{file}: key '{where}': expected a non-empty list of values, got {values!r}")
+        having = [i for i, e in enumerate(entries) if key in keys_of[e.name]]
+        if not having:
+            raise SpecError(f"{file}: key '{where}': expected a parameter of at least one algorithm entry "
+                            f"({', '.join(e.algorithm for e in entries)})")
+        for value in values:
+            for i in having:
+                e = entries[i]
+                try:
+                    configure(e.algorithm, {**e.params, key: value},
+                              where=f"{file}: key '{where}' for algorithms[{i}] '{e.name}'")
+                except ConfigError as exc:
+                    raise SpecError(str(exc)) from None
+        grid[key] = list(values)
+
+    phases = []
+    for t in top.tables("phases", required=False):
+        p_generations = _integer(t, "generations", 1)
+        p_task = t.string("task", task)
+        if p_task not in TASKS:
+            raise t.fail("task", f"one of {', '.join(TASKS)}", p_task)
+        changes = {k: v for k, v in t.data.items() if k not in ("generations", "task")}
+        t.seen.update(changes)
+        phase_params(arena, p_task, changes, noise, f"{file}: phases[{len(phases)}]")
+        phases.append(Phase(p_generations, p_task, changes))
+    if phases and sum(p.generations for p in phases) != generations:
+        parts = " + ".join(str(p.generations) for p in phases)
+        raise SpecError(f"{file}: key 'phases': expected phases whose generations add up to generations "
+                        f"({generations}), got {parts} = {sum(p.generations for p in phases)}")
+    if not phases:
+        phases = [Phase(generations, task, {})]
+    top.done()
+
+    spec = SweepSpec(name, description, file, text, arena_name, arena_text, arena, task, generations, replicates,
+                     seed, steps, noise, entries, grid, phases)
+    for i, e in enumerate(entries):
+        keys = [k for k in grid if k in keys_of[e.name]]
+        for combo in itertools.product(*(grid[k] for k in keys)):
+            point = dict(zip(keys, combo))
+            try:
+                config = configure(e.algorithm, {**e.params, **point},
+                                   where=f"{file}: algorithms[{i}] '{e.name}' at "
+                                         + (", ".join(f"{k}={v}" for k, v in point.items()) or "its defaults"))
+            except ConfigError as exc:
+                raise SpecError(str(exc)) from None
+            spec.configs.append(config)
+            spec.points.append(point)
+            spec.config_entry.append(i)
+    return spec
+
+
+def _integer(table: Table, key: str, lo: int, default: int | None = None) -> int:
+    value = table.raw(key, default, default is None)
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise table.fail(key, f"an integer >= {lo}", value)
+    return value
+
+
+__all__ = ["PHASE_KEYS", "SweepSpec", "load_sweep", "parse_sweep"]

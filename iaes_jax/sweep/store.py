@@ -1,0 +1,163 @@
+"""Result stores: a directory anyone can read with numpy and json alone.
+
+Layout::
+
+    DIR/manifest.json              the resolved sweep, every run (id, entry, algorithm, grid
+                                   point, replicate, full parameters, compile group, chunk),
+                                   the compile groups and chunks, versions, devices, timings
+    DIR/chunks/chunk-00000.npz     per-generation records of the chunk's runs: one array per
+                                   record field with a leading run axis, plus ``run_ids``
+    DIR/processes/process-0.json   what each process did (devices, chunks, timings)
+
+Every file is written to a temporary name and renamed into place, so a file that
+exists is complete. A chunk file that exists is a finished chunk.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "iaes-store/1"
+MANIFEST = "manifest.json"
+
+
+class StoreError(ValueError):
+    """A store that cannot be used as asked (missing, different sweep, incomplete)."""
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def write_json(path: Path, value) -> None:
+    write_atomic(path, (json.dumps(value, indent=1, default=str) + "\n").encode())
+
+
+def chunk_path(root: Path, chunk_id: int) -> Path:
+    return root / "chunks" / f"chunk-{chunk_id:05d}.npz"
+
+
+def write_chunk(root: Path, chunk_id: int, run_ids, records: dict, meta: dict) -> None:
+    """A finished chunk: its records (leading run axis), run ids and a JSON ``meta``."""
+    import io
+
+    buf = io.BytesIO()
+    np.savez(buf, run_ids=np.asarray(run_ids, np.int64), meta=np.array(json.dumps(meta)), **records)
+    write_atomic(chunk_path(root, chunk_id), buf.getvalue())
+
+
+def chunk_done(root: Path, chunk_id: int) -> bool:
+    return chunk_path(root, chunk_id).is_file()
+
+
+def versions() -> dict:
+    import jax
+    import jaxlib
+
+    from .. import __version__
+
+    return {"iaes_jax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__,
+            "numpy": np.__version__, "python": platform.python_version()}
+
+
+def read_manifest(root: Path) -> dict:
+    path = Path(root) / MANIFEST
+    if not path.is_file():
+        raise StoreError(f"{root}: not a result store (no {MANIFEST})")
+    manifest = json.loads(path.read_text())
+    if manifest.get("format") != FORMAT:
+        raise StoreError(f"{path}: expected a store of format {FORMAT}, got {manifest.get('format')!r}")
+    return manifest
+
+
+def prepare(root: Path, manifest: dict, force: bool) -> str:
+    """Make ``root`` ready for ``manifest``: 'new', 'resume' (same sweep) or 'replaced' (``force``).
+
+    Never writes into a directory that holds anything else, and never replaces a store
+    of a different sweep without ``force``."""
+    root = Path(root)
+    existing = root / MANIFEST
+    if existing.is_file():
+        old = read_manifest(root)
+        if old["fingerprint"] == manifest["fingerprint"]:
+            for stale in (root / "chunks").glob(".*.tmp-*"):  # a chunk in flight when killed
+                stale.unlink()
+            return "resume"
+        if not force:
+            raise StoreError(f"{root}: holds a different sweep ('{old['sweep']['name']}', fingerprint "
+                             f"{old['fingerprint'][:12]}); choose another --out or pass --force to replace it")
+        for part in ("chunks", "processes"):
+            shutil.rmtree(root / part, ignore_errors=True)
+        existing.unlink()
+        write_json(existing, manifest)
+        return "replaced"
+    if root.exists() and any(root.iterdir()):
+        raise StoreError(f"{root}: exists and is not a result store; refusing to write into it")
+    write_json(existing, manifest)
+    return "new"
+
+
+@dataclass
+class Store:
+    """A loaded store: the manifest, the runs table and the records in run-id order."""
+
+    root: Path
+    manifest: dict
+    runs: list[dict]
+    records: dict[str, np.ndarray]  # field -> [runs, generations, ...]
+
+    def select(self, **where) -> np.ndarray:
+        """Rows of ``records`` (for a complete store, the run ids) of the runs matching ``where``:
+        run keys such as ``entry`` or ``replicate``, or a parameter such as ``epsilon``."""
+        def value(run, key):
+            return run[key] if key in run else run["params"].get(key)
+        return np.array([i for i, r in enumerate(self.runs) if all(value(r, k) == v for k, v in where.items())],
+                        int)
+
+    @property
+    def generations(self) -> int:
+        return self.manifest["sweep"]["generations"]
+
+    @property
+    def phase_starts(self) -> list[int]:
+        return self.manifest["phase_starts"]
+
+
+def open_store(root: str | Path, allow_partial: bool = False) -> Store:
+    """Load a result store. An incomplete store is an error unless ``allow_partial``, in which
+    case only the runs of finished chunks are returned."""
+    root = Path(root)
+    if not root.exists():
+        raise StoreError(f"{root}: no such result store")
+    manifest = read_manifest(root)
+    missing = [c["id"] for c in manifest["chunks"] if not chunk_done(root, c["id"])]
+    if missing and not allow_partial:
+        raise StoreError(f"{root}: incomplete store: {len(missing)} of {len(manifest['chunks'])} chunks missing "
+                         f"(first: {missing[0]}); re-run the same `iaes sweep` command to finish it")
+    parts, ids = [], []
+    for chunk in manifest["chunks"]:
+        if chunk["id"] in missing:
+            continue
+        with np.load(chunk_path(root, chunk["id"])) as data:
+            ids.append(data["run_ids"])
+            parts.append({k: data[k] for k in data.files if k not in ("run_ids", "meta")})
+    if not parts:
+        return Store(root, manifest, [], {})
+    ids = np.concatenate(ids)
+    order = np.argsort(ids)
+    records = {k: np.concatenate([p[k] for p in parts])[order] for k in parts[0]}
+    runs = [manifest["runs"][i] for i in ids[order]]
+    return Store(root, manifest, runs, records)
