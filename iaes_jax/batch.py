@@ -25,7 +25,7 @@ from .algos import AlgoConfig, ConfigError, configure
 from .arena.model import arena_static
 from .arena.spec import ArenaSpec, load_arena
 from .controller import NetSpec
-from .devices import pad_runs, run_sharding, shard_runs
+from .devices import pad_runs, padded_size, run_sharding, shard_runs
 from .lifelong import RunStatic, lifelong_run
 from .schedule import Schedule, constant_schedule
 
@@ -50,6 +50,9 @@ def _run_group(run_keys, algo_params, schedule: Schedule, static: RunStatic, kee
     one = partial(lifelong_run, schedule=schedule, static=static)
     final, records = jax.vmap(one)(run_keys, algo_params)
     return (final, records) if keep_state else (None, records)
+
+
+_COMPILED: dict = {}  # lowered-and-compiled programs by what fixes them
 
 
 def compile_groups(configs: list[AlgoConfig]) -> list[list[int]]:
@@ -84,16 +87,18 @@ def execute(static: RunStatic, keys, algo_params, schedule: Schedule, sharding=N
     """Run one batch on the local devices: ``(records {field: numpy [N, G, ...]}, final, timings)``.
 
     The run axis is padded (to ``pad_to`` runs if given, so equal-sized chunks share one
-    compile, and to a multiple of the device count) and sharded; padding is dropped."""
+    compile; see :func:`~.devices.padded_size`) and sharded; padding is dropped."""
     sharding = sharding or run_sharding()
-    n_dev = sharding.mesh.size
     count = keys.shape[0]
-    target = max(count, pad_to or 0)
-    target += -target % n_dev
+    target = padded_size(count, sharding.mesh.size, pad_to or 0)
     (keys, algo_params), _ = pad_runs((keys, algo_params), target)
     keys, algo_params = shard_runs((keys, algo_params), sharding)
     start = time.perf_counter()
-    compiled = _run_group.lower(keys, algo_params, schedule, static, keep_state).compile()
+    signature = (static, keep_state, target, sharding, jax.tree.map(lambda x: (x.shape, x.dtype), schedule))
+    compiled = _COMPILED.get(signature)
+    if compiled is None:  # one compile per group and chunk size, however many chunks
+        compiled = _run_group.lower(keys, algo_params, schedule, static, keep_state).compile()
+        _COMPILED[signature] = compiled
     compile_s = time.perf_counter() - start
     start = time.perf_counter()
     final, records = jax.block_until_ready(compiled(keys, algo_params, schedule))

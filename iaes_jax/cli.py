@@ -177,7 +177,7 @@ def cmd_rollout(args) -> int:
     from .arena.placement import random_free_pose
     from .algos.common import random_genome
     from .controller import NetSpec
-    from .devices import pad_runs, run_sharding, shard_runs
+    from .devices import pad_runs, padded_size, run_sharding, shard_runs
     from .rollout import rollout_batch
 
     spec, static, params, task = _arena_for_task(args.arena, args.task, args.noise)
@@ -187,7 +187,7 @@ def cmd_rollout(args) -> int:
     k_pose, k_genome, k_noise = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys) for i in range(3))
     poses = jax.vmap(lambda k: random_free_pose(k, params, static))(k_pose)
     genomes = jax.vmap(lambda k: random_genome(k, net.genome_size))(k_genome)
-    (poses, genomes, k_noise), count = pad_runs((poses, genomes, k_noise), n_dev)
+    (poses, genomes, k_noise), count = pad_runs((poses, genomes, k_noise), padded_size(args.controllers, n_dev))
     poses, genomes, k_noise = shard_runs((poses, genomes, k_noise), run_sharding())
 
     def once():

@@ -40,8 +40,17 @@ def unpack(genome: jnp.ndarray, net: NetSpec):
     return w1, b1, w2, b2
 
 
+def _layer(x: jnp.ndarray, w: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """``b + x @ w``, accumulated input by input in a fixed order (not a dot product, whose
+    summation order, and so whose bits, XLA may choose by batch shape)."""
+    out = b
+    for i in range(w.shape[0]):
+        out = out + x[i] * w[i]
+    return out
+
+
 def act(genome: jnp.ndarray, inputs: jnp.ndarray, net: NetSpec) -> jnp.ndarray:
     """Wheel commands ``[n_out]`` in [-1, 1] for sensor inputs ``[n_in]``."""
     w1, b1, w2, b2 = unpack(genome, net)
-    hidden = jnp.tanh(inputs @ w1 + b1)
-    return jnp.tanh(hidden @ w2 + b2)
+    hidden = jnp.tanh(_layer(inputs, w1, b1))
+    return jnp.tanh(_layer(hidden, w2, b2))

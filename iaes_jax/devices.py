@@ -50,15 +50,26 @@ def run_sharding(n_devices: int | None = None):
     return NamedSharding(mesh, PartitionSpec("runs"))
 
 
-def pad_runs(tree, multiple: int):
-    """Pad the leading (run) axis of every leaf to a multiple of ``multiple`` by repeating the
-    last run: ``(padded tree, original count)``. Drop the padding from results with ``[:count]``."""
+def padded_size(count: int, n_devices: int, at_least: int = 0) -> int:
+    """Runs to compute for ``count`` real ones on ``n_devices``: at least ``at_least``, at least
+    two per device, and a multiple of the device count.
+
+    Two per device because XLA compiles a batch of one into scalar code whose
+    transcendental functions (sin, tanh, ...) round differently from the vectorised
+    code of larger batches; with two or more, a run's bits do not depend on its batch."""
+    target = max(count, at_least, 2 * n_devices)
+    return target + (-target % n_devices)
+
+
+def pad_runs(tree, size: int):
+    """Pad the leading (run) axis of every leaf to ``size`` runs by repeating the last run:
+    ``(padded tree, original count)``. Drop the padding from results with ``[:count]``."""
     import jax
     import jax.numpy as jnp
 
     count = jax.tree.leaves(tree)[0].shape[0]
-    extra = -count % multiple
-    if extra == 0:
+    extra = size - count
+    if extra <= 0:
         return tree, count
     pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])  # noqa: E731
     return jax.tree.map(pad, tree), count

@@ -33,3 +33,12 @@ def test_python_examples_compile():
     assert len(blocks) >= 2
     for block in blocks:
         compile(block, "README.md", "exec")
+
+
+def test_every_subpackage_is_installed():
+    """pyproject lists packages explicitly: a new subpackage must be added there too."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "iaes_jax").rglob("__init__.py")}
+    assert found <= listed

@@ -215,7 +215,11 @@ def ask(state: State, epitope, keys: GenerationKeys, params: Params, static: Sta
 
     Returns ``(state, choice, genome [P])``; the archive itself is written by :func:`tell`."""
     regions = state.regions
-    psi = jnp.where(regions.active, jnp.linalg.norm(epitope[None, :] - regions.paratope, axis=1), jnp.inf)
+    diff = epitope[None, :] - regions.paratope
+    squares = diff[:, 0] * diff[:, 0]
+    for e in range(1, diff.shape[1]):  # written out: the bits never depend on the batch shape
+        squares = squares + diff[:, e] * diff[:, e]
+    psi = jnp.where(regions.active, jnp.sqrt(squares), jnp.inf)
     nearest = jnp.argmin(psi)  # lowest index on ties
     create = psi[nearest] >= params.epsilon
     c_champ = champion_concentrations(regions)

@@ -47,7 +47,11 @@ def resolve_contacts(previous: jnp.ndarray, proposed: jnp.ndarray, params: Arena
     r = static.robot_radius
     distance, normal = box_signed_distance(proposed, params.box_pose, params.box_half)
     depth = r - distance  # [Nb], > 0 where the disk overlaps the box
-    push = jnp.sum(jnp.maximum(depth + SKIN, 0.0)[:, None] * normal * (depth > 0)[:, None], axis=0)
+    # A sum over boxes whose order XLA may pick by batch shape: its bits are still fixed, as
+    # float addition is commutative and adding zeros is exact, so any order gives the same
+    # result while the disk overlaps at most two boxes at once (three would need three boxes
+    # within one robot diameter of each other).
+    push = jnp.sum(jnp.where(depth > 0, depth + SKIN, 0.0)[:, None] * normal, axis=0)
     low, high = jnp.full((2,), r), params.size - r
     position = jnp.clip(proposed + push, low, high)
     contact = jnp.any(depth > 0) | jnp.any((proposed < low) | (proposed > high))

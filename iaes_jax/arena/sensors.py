@@ -82,8 +82,9 @@ def irradiance(pose: jnp.ndarray, params: ArenaParams, static: ArenaStatic):
     axis = jnp.stack([ce * jnp.cos(heading), ce * jnp.sin(heading), jnp.sin(static.light_elevation)
                       * jnp.ones_like(heading)])
     to_light = params.light_position - sensor
-    d = jnp.sqrt(jnp.sum(to_light * to_light))
-    cos_phi = jnp.sum(axis * to_light) / d
+    # sums written out (not reductions) so their order, and so the bits, never depend on the batch shape
+    d = jnp.sqrt(to_light[0] * to_light[0] + to_light[1] * to_light[1] + to_light[2] * to_light[2])
+    cos_phi = (axis[0] * to_light[0] + axis[1] * to_light[1] + axis[2] * to_light[2]) / d
     a0, a1, a2 = params.light_attenuation[0], params.light_attenuation[1], params.light_attenuation[2]
     power = params.light_ambient + params.light_intensity * jnp.maximum(cos_phi, 0.0)
     return params.light_on * power / (a0 + a1 * d + a2 * d * d)

@@ -1,0 +1,307 @@
+"""Sweep files, result stores, resume, rerun, devices, chunking and two processes."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from iaes_jax.cli import main
+from iaes_jax.lifelong import Record
+from iaes_jax.schema import SpecError
+from iaes_jax.sweep import StoreError, load_sweep, open_store, parse_sweep
+from iaes_jax.sweep.runner import dry_run_report, rerun, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+
+TINY = """
+name = "tiny"
+arena = "webots_epuck"
+task = "pt-oa"
+generations = 12
+replicates = 3
+seed = 5
+steps = 5
+
+[[algorithms]]
+name = "iaes"
+algorithm = "iaes"
+
+[[algorithms]]
+name = "hof"
+algorithm = "iaes-hof"
+params = { hof_size = 4 }
+
+[grid]
+epsilon = [0.3, 0.6]
+"""
+
+
+def tiny(text: str = TINY, **replace) -> str:
+    for old, new in replace.items():
+        text = text.replace(old, new)
+    return text
+
+
+def write(tmp_path, text, name="sweep.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def error(tmp_path, text) -> str:
+    with pytest.raises(SpecError) as info:
+        load_sweep(write(tmp_path, text))
+    return str(info.value)
+
+
+# ----------------------------------------------------------------------------
+# validation and expansion
+
+
+def test_shipped_sweeps_validate():
+    for path in sorted((ROOT / "sweeps").glob("*.toml")):
+        spec = load_sweep(path)
+        assert spec.runs, path
+
+
+def test_thesis_pt_oa_expands_to_the_thesis_design():
+    spec = load_sweep(ROOT / "sweeps" / "thesis_pt_oa.toml")
+    assert (spec.generations, spec.replicates, spec.task) == (600, 30, "pt-oa")
+    assert len(spec.runs) == (4 + 4 + 1) * 30
+    assert [c.name for c in spec.configs] == ["iaes"] * 4 + ["iaes-hof"] * 4 + ["one-plus-one"]
+    assert [p.get("epsilon") for p in spec.points] == [0.3, 0.45, 0.6, 0.65] * 2 + [None]
+
+
+def test_grid_expansion_order_and_ids(tmp_path):
+    spec = load_sweep(write(tmp_path, tiny()))
+    assert [(spec.entries[spec.config_entry[c]].name, spec.points[c]["epsilon"]) for c in range(4)] == [
+        ("iaes", 0.3), ("iaes", 0.6), ("hof", 0.3), ("hof", 0.6)]
+    runs = spec.runs
+    assert [r["id"] for r in runs] == list(range(12))
+    assert [(r["config"], r["replicate"]) for r in runs[:4]] == [(0, 0), (0, 1), (0, 2), (1, 0)]
+    assert spec.configs[2].params["hof_size"] == 4 and spec.configs[3].params["epsilon"] == 0.6
+
+
+def test_grid_applies_only_to_entries_that_have_the_key(tmp_path):
+    text = tiny() + '\n[[algorithms]]\nname = "base"\nalgorithm = "one-plus-one"\n'
+    spec = load_sweep(write(tmp_path, text))
+    assert len(spec.configs) == 5 and spec.points[4] == {}
+
+
+@pytest.mark.parametrize("change, message", [
+    ({'seed = 5': 'seed = 5\nsede = 1'}, "sweep.toml: unknown key 'sede': expected one of"),
+    ({'algorithm = "iaes"\n': 'algorithm = "iaes"\nparms = {}\n'}, "unknown key 'algorithms[0].parms'"),
+    ({'algorithm = "iaes"\n': 'algorithm = "iAES"\n'},
+     "sweep.toml: key 'algorithms[0].algorithm': unknown algorithm 'iAES': expected one of"),
+    ({'epsilon = [0.3, 0.6]': 'epsilon = []'}, "sweep.toml: key 'grid.epsilon': expected a non-empty list"),
+    ({'epsilon = [0.3, 0.6]': 'epsilon = [0.3, -0.6]'},
+     "sweep.toml: key 'grid.epsilon' for algorithms[0] 'iaes': parameter 'epsilon': expected a number > 0"),
+    ({'epsilon = [0.3, 0.6]': 'espilon = [0.3]'},
+     "sweep.toml: key 'grid.espilon': expected a parameter of at least one algorithm entry"),
+    ({'hof_size = 4': 'hof_size = 40'},
+     "sweep.toml: key 'algorithms[1].params': parameter 'hof_size': expected an integer <= hof_capacity (8)"),
+    ({'generations = 12': 'generations = 0'}, "sweep.toml: key 'generations': expected an integer >= 1, got 0"),
+    ({'replicates = 3\n': ''}, "sweep.toml: missing key 'replicates'"),
+    ({'task = "pt-oa"': 'task = "pt"'}, "sweep.toml: key 'task': expected one of oa, pt-oa"),
+    ({'arena = "webots_epuck"': 'arena = "nowhere"'}, "sweep.toml: key 'arena': expected one of"),
+    ({'name = "hof"': 'name = "iaes"'}, "key 'algorithms[1].name': expected a name no other entry has"),
+])
+def test_validation_errors(tmp_path, change, message):
+    assert message in error(tmp_path, tiny(**change))
+
+
+def test_phases_must_add_up(tmp_path):
+    text = tiny() + "\n[[phases]]\ngenerations = 5\n\n[[phases]]\ngenerations = 4\ntask = \"oa\"\n"
+    assert ("key 'phases': expected phases whose generations add up to generations (12), got 5 + 4 = 9"
+            in error(tmp_path, text))
+
+
+def test_phase_keys_are_checked(tmp_path):
+    text = tiny() + "\n[[phases]]\ngenerations = 12\nlight = \"dim\"\n"
+    assert "sweep.toml: phases[0]: key 'light': expected on or off, got 'dim'" in error(tmp_path, text)
+    text = tiny() + "\n[[phases]]\ngenerations = 12\nwind = 3\n"
+    assert "phases[0]: unknown key 'wind'" in error(tmp_path, text)
+    text = tiny() + "\n[[phases]]\ngenerations = 12\nbox_pose = [[1.49, 0.5, 0.0], [0.7, 0.5, 0], [0.3, 0.5, 0]]\n"
+    assert "phases[0]: key 'box_pose': expected one [x, y, angle_deg] per box of the arena" in error(tmp_path, text)
+
+
+def test_errors_come_before_any_compute(tmp_path, capsys):
+    bad = write(tmp_path, tiny(**{'epsilon = [0.3, 0.6]': 'epsilon = [0.3, 0]'}))
+    assert main(["sweep", str(bad), "--out", str(tmp_path / "store")]) == 2
+    assert "key 'grid.epsilon'" in capsys.readouterr().err
+    assert not (tmp_path / "store").exists()
+
+
+def test_dry_run(tmp_path, capsys):
+    assert main(["sweep", str(ROOT / "sweeps" / "thesis_pt_oa.toml"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "runs: 270" in out and "compile groups: 2" in out and "estimate" in out and "MiB" in out
+    spec = load_sweep(write(tmp_path, tiny()))
+    assert "3 chunk(s) of 4 runs" in dry_run_report(spec, 4, 1)
+
+
+# ----------------------------------------------------------------------------
+# stores
+
+
+@pytest.fixture(scope="module")
+def reference_store(tmp_path_factory):
+    """The tiny sweep, uninterrupted, in chunks of 4 runs."""
+    root = tmp_path_factory.mktemp("stores") / "reference"
+    spec = parse_sweep(TINY, "tiny.toml")
+    manifest = run_sweep(spec, root, chunk_runs=4, progress=False)
+    assert manifest["status"] == "complete"
+    return root
+
+
+def test_store_layout_readable_with_numpy_and_json(reference_store):
+    manifest = json.loads((reference_store / "manifest.json").read_text())
+    assert manifest["format"] == "iaes-store/1" and len(manifest["runs"]) == 12 and len(manifest["chunks"]) == 3
+    run = manifest["runs"][7]
+    assert run["entry"] == "hof" and run["point"] == {"epsilon": 0.3} and run["params"]["hof_size"] == 4
+    assert {"iaes_jax", "jax", "numpy"} <= set(manifest["versions"])
+    assert manifest["processes"][0]["sessions"][0]["devices"]
+    assert manifest["timings"]["compile_s"] > 0
+    with np.load(reference_store / "chunks" / "chunk-00001.npz") as chunk:
+        assert list(chunk["run_ids"]) == [4, 5, 6, 7]
+        assert chunk["fitness"].shape == (4, 12) and chunk["epitope"].shape == (4, 12, 4)
+
+
+def test_open_store(reference_store):
+    store = open_store(reference_store)
+    assert [r["id"] for r in store.runs] == list(range(12))
+    assert set(store.records) == set(Record._fields) and store.records["fitness"].shape == (12, 12)
+    np.testing.assert_array_equal(store.select(entry="hof", epsilon=0.6), [9, 10, 11])
+    import iaes_jax
+    assert iaes_jax.open_store(reference_store).records["fitness"].shape == (12, 12)
+
+
+def test_open_store_errors(tmp_path):
+    with pytest.raises(StoreError, match="no such result store"):
+        open_store(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(StoreError, match="not a result store"):
+        open_store(tmp_path / "empty")
+
+
+def _same_records(a, b):
+    sa, sb = open_store(a), open_store(b)
+    assert [r["id"] for r in sa.runs] == [r["id"] for r in sb.runs]
+    for key in sa.records:
+        assert np.array_equal(sa.records[key], sb.records[key]), key
+
+
+def test_resume_after_a_kill_computes_exactly_the_missing_chunks(reference_store, tmp_path):
+    root = tmp_path / "killed"
+    spec = parse_sweep(TINY, "tiny.toml")
+    partial = run_sweep(spec, root, chunk_runs=4, progress=False, stop_after=1)
+    assert partial["status"] == "incomplete" and partial["missing_chunks"] == [1, 2]
+    with pytest.raises(StoreError, match="incomplete store: 2 of 3 chunks missing"):
+        open_store(root)
+    (root / "chunks" / ".chunk-00001.npz.tmp-999").write_bytes(b"half a chunk")  # in flight at the kill
+    final = run_sweep(spec, root, chunk_runs=4, progress=False)
+    sessions = final["processes"][0]["sessions"]
+    assert [s["chunks"] for s in sessions] == [[0], [1, 2]]
+    assert sessions[1]["state"] == "resume" and final["status"] == "complete"
+    assert not list((root / "chunks").glob(".*"))
+    _same_records(root, reference_store)
+
+
+def test_a_store_is_never_overwritten_by_a_different_sweep(reference_store, tmp_path, capsys):
+    root = tmp_path / "copy"
+    shutil.copytree(reference_store, root)
+    other = write(tmp_path, tiny(**{"seed = 5": "seed = 6"}))
+    assert main(["sweep", str(other), "--out", str(root), "--no-progress"]) == 2
+    assert "holds a different sweep ('tiny'" in capsys.readouterr().err
+    _same_records(root, reference_store)
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    assert main(["sweep", str(other), "--out", str(foreign), "--no-progress"]) == 2
+    assert "exists and is not a result store" in capsys.readouterr().err
+    assert main(["sweep", str(other), "--out", str(root), "--force", "--no-progress", "--chunk-runs", "4"]) == 0
+    assert open_store(root).manifest["sweep"]["seed"] == 6
+
+
+def test_chunk_size_does_not_change_records(reference_store, tmp_path):
+    root = tmp_path / "big-chunks"
+    run_sweep(parse_sweep(TINY, "tiny.toml"), root, chunk_runs=100, progress=False)
+    assert len(open_store(root).manifest["chunks"]) == 1
+    _same_records(root, reference_store)
+
+
+def test_rerun_reproduces_stored_runs(reference_store, capsys):
+    for run_id in (0, 5, 11):
+        identical, fields, run = rerun(reference_store, run_id)
+        assert identical and all(fields.values()) and run["id"] == run_id
+    assert main(["rerun", str(reference_store), "7"]) == 0
+    assert "identical: all 18 record fields match" in capsys.readouterr().out
+    assert main(["rerun", str(reference_store), "12"]) == 2
+    assert "no run 12: expected an id in 0..11" in capsys.readouterr().err
+
+
+def _env():
+    return {k: v for k, v in os.environ.items() if not k.startswith(("XLA_FLAGS", "JAX_"))}
+
+
+def test_two_host_devices_give_identical_records(reference_store, tmp_path):
+    sweep = write(tmp_path, TINY)
+    root = tmp_path / "two-devices"
+    done = subprocess.run([sys.executable, "-m", "iaes_jax", "sweep", str(sweep), "--out", str(root),
+                           "--devices", "2", "--chunk-runs", "4", "--no-progress"],
+                          capture_output=True, text=True, env=_env(), timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "| iaes epsilon=0.3 |" in done.stdout and (root / "curves.png").stat().st_size > 10_000
+    assert len(open_store(root).manifest["processes"][0]["sessions"][0]["devices"]) == 2
+    _same_records(root, reference_store)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_on_loopback_write_one_complete_store(reference_store, tmp_path):
+    sweep = write(tmp_path, TINY)
+    root = tmp_path / "two-processes"
+    address = f"127.0.0.1:{_free_port()}"
+    procs = [subprocess.Popen([sys.executable, "-m", "iaes_jax", "sweep", str(sweep), "--out", str(root),
+                               "--chunk-runs", "4", "--devices", "1", "--no-progress", "--process-id", str(i),
+                               "--num-processes", "2", "--coordinator", address],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+             for i in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (out, err) in zip(procs, outs):
+        assert p.returncode == 0, err
+    manifest = open_store(root).manifest
+    assert manifest["status"] == "complete" and manifest["num_processes"] == 2
+    done_by = {p["process"]: p["sessions"][0]["chunks"] for p in manifest["processes"]}
+    assert done_by == {0: [0, 2], 1: [1]}
+    _same_records(root, reference_store)
+
+
+# ----------------------------------------------------------------------------
+# lifelong phases
+
+
+def test_phases_change_the_world_inside_the_run(tmp_path):
+    text = tiny(**{"replicates = 3": "replicates = 2"}) + (
+        "\n[[phases]]\ngenerations = 6\n\n[[phases]]\ngenerations = 6\ntask = \"oa\"\nwheel_gain = [0.5, 1.0]\n")
+    spec = load_sweep(write(tmp_path, text))
+    root = tmp_path / "phased"
+    run_sweep(spec, root, chunk_runs=8, progress=False)
+    store = open_store(root)
+    assert store.phase_starts == [6]
+    light = store.records["light"]
+    assert np.all(light[:, 6:] == 0.0)  # OA: no light term once the light is off
+    assert np.any(light[:, :6] > 0.0)
+    # the light sensor reads dark: 4095 less its 1 % noise, so L stays within a few hundredths of 0
+    assert store.records["epitope"][:, 7:, 3].max() < 0.05 < store.records["epitope"][:, :6, 3].max()
