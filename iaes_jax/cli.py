@@ -403,7 +403,8 @@ def report_store(root) -> None:
     print(markdown(group_rows(labels, store.records, store.generations), store.generations))
     rate = t.get("control_steps_per_s_compute")
     print(f"wall {t['wall_s_process0']:.1f} s (compile {t['compile_s']:.1f} s)"
-          + (f", {rate:,.0f} control steps/s while computing" if rate else ""))
+          + (f", {rate:,.0f} control steps/s while computing" if rate else "")
+          + f", peak memory {t['peak_rss_mib']:.0f} MiB")
     out = Path(root) / "curves.png"
     plot_curves(labels, store.records["fitness"], str(out), f"{sweep['name']}: mean fitness, 95 % band",
                 phase_starts=store.phase_starts)

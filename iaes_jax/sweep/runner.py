@@ -10,6 +10,7 @@ so re-running the same command resumes an interrupted sweep.
 from __future__ import annotations
 
 import json
+import resource
 import sys
 import time
 from pathlib import Path
@@ -150,6 +151,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, chunk_runs: int = 2048, force: b
         bar.update(len(runs))
     bar.close()
     session["wall_s"] = time.perf_counter() - wall
+    session["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     _record_session(root, process_id, session)
     if process_id != 0:
         return session
@@ -190,9 +192,10 @@ def finalise(root: Path, manifest: dict, num_processes: int, wait_timeout: float
     wall = sum(s["wall_s"] for p in processes for s in p["sessions"] if p["process"] == 0)
     runs = len(manifest["runs"])
     steps = runs * manifest["sweep"]["generations"] * manifest["sweep"]["steps"]
+    peak = max(s.get("peak_rss_mib", 0.0) for p in processes for s in p["sessions"])
     final = {**manifest, "status": "incomplete" if missing else "complete", "missing_chunks": missing,
              "num_processes": num_processes, "processes": processes,
-             "timings": {"wall_s_process0": wall, "compile_s": compile_s, "run_s": compute,
+             "timings": {"wall_s_process0": wall, "compile_s": compile_s, "run_s": compute, "peak_rss_mib": peak,
                          "runs_per_s": runs / wall if wall and not missing else None,
                          "control_steps_per_s_compute": steps / compute if compute and not missing else None}}
     st.write_json(root / st.MANIFEST, final)
