@@ -86,6 +86,30 @@ def build_parser() -> argparse.ArgumentParser:
     rr.add_argument("store", help="result store directory")
     rr.add_argument("run_id", type=int, help="run id (see the store's manifest.json)")
 
+    cmp_ = sub.add_parser("compare", help="compare groups of a store's runs on a metric, with statistics")
+    cmp_.add_argument("store", help="result store directory")
+    cmp_.add_argument("--by", required=True, help="grouping key(s), comma-separated: a parameter or algorithm")
+    cmp_.add_argument("--within", default="", help="compare separately within each value of these keys")
+    cmp_.add_argument("--metric", default="final", help="final | auc | regions | recovery")
+    cmp_.add_argument("--last", type=int, default=100, help="generations averaged by --metric final")
+    cmp_.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    cmp_.add_argument("--csv", default=None, help="CSV file (default: beside the store)")
+
+    plt_ = sub.add_parser("plot", help="learning curves of a store's runs with 95 % bands")
+    plt_.add_argument("store", help="result store directory")
+    plt_.add_argument("--by", default="algorithm", help="one curve per value of these keys")
+    plt_.add_argument("--within", default="", help="one panel per value of these keys")
+    plt_.add_argument("--metric", default="fitness", help="fitness | regions | sigma | light | contacts")
+    plt_.add_argument("--window", type=int, default=10, help="smoothing window (generations)")
+    plt_.add_argument("--band", default="t", help="t or bootstrap")
+    plt_.add_argument("--out", required=True, help="image file (.png, .svg or .pdf)")
+
+    rep = sub.add_parser("replay", help="re-run one stored run with a trace and draw its path")
+    rep.add_argument("store", help="result store directory")
+    rep.add_argument("run_id", type=int)
+    rep.add_argument("--frozen", type=int, default=0, help="then N generations without learning")
+    rep.add_argument("--out", required=True, help="image file (.png, .svg or .pdf)")
+
     prm = sub.add_parser("params", help="list an algorithm's parameters and defaults")
     prm.add_argument("algo", help="one-plus-one, iaes or iaes-hof")
     return parser
@@ -113,7 +137,13 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_sweep(args)
         if args.command == "rerun":
             return cmd_rerun(args)
-    except (SpecError, ValueError) as exc:
+        if args.command == "compare":
+            return cmd_compare(args)
+        if args.command == "plot":
+            return cmd_plot(args)
+        if args.command == "replay":
+            return cmd_replay(args)
+    except (SpecError, ValueError) as exc:  # includes ConfigError, StoreError, AnalysisError
         print(f"iaes {args.command}: error: {exc}", file=sys.stderr)
         return 2
     return 1
@@ -426,3 +456,81 @@ def cmd_rerun(args) -> int:
         return 0
     print("DIFFERENT: " + ", ".join(k for k, same in fields.items() if not same))
     return 1
+
+
+def _keys(text: str) -> list[str]:
+    return [k.strip() for k in text.split(",") if k.strip()]
+
+
+def cmd_compare(args) -> int:
+    from pathlib import Path
+
+    from .analysis.compare import compare_store, markdown, write_csv
+    from .sweep.store import open_store
+
+    by, within = _keys(args.by), _keys(args.within)
+    if not by:
+        raise ValueError("--by: expected at least one key")
+    store = open_store(args.store)
+    blocks = compare_store(store, by, within, args.metric, args.last, args.seed)
+    print(markdown(blocks, by))
+    name = f"compare-{args.metric}-by-{'-'.join(by)}" + (f"-within-{'-'.join(within)}" if within else "") + ".csv"
+    path = Path(args.csv) if args.csv else Path(args.store).resolve().parent / f"{Path(args.store).name}-{name}"
+    write_csv(blocks, path)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    import numpy as np
+
+    from .analysis.compare import AnalysisError, check_keys, label, run_value
+    from .analysis.curves import YLABELS, plot_panels
+    from .sweep.store import open_store
+
+    by, within = _keys(args.by), _keys(args.within)
+    store = open_store(args.store)
+    check_keys(store, by, "--by")
+    check_keys(store, within, "--within")
+    fields = {"fitness": "fitness", "regions": "n_regions", "sigma": "sigma", "light": "light",
+              "contacts": "contacts"}
+    if args.metric not in fields:
+        raise AnalysisError(f"--metric: expected one of {', '.join(fields)}, got '{args.metric}'")
+    if args.window < 1:
+        raise ValueError(f"--window: expected an integer >= 1, got {args.window}")
+    values = store.records[fields[args.metric]]
+    panels: dict = {}
+    for i, run in enumerate(store.runs):
+        key = tuple(run_value(run, k) for k in by)
+        panel = label(within, tuple(run_value(run, k) for k in within)) if within else ""
+        labels, rows = panels.setdefault(panel, ([], []))
+        labels.append(label(by, key) if None not in key else run["entry"])  # the (1+1) has no epsilon
+        rows.append(i)
+    sweep = store.manifest["sweep"]
+    plot_panels({p: (labels, values[np.array(rows)]) for p, (labels, rows) in panels.items()}, args.out,
+                f"{sweep['name']}: {args.metric}, mean and 95 % band ({args.band}) over runs",
+                YLABELS[args.metric], xlabel=f"generation ({sweep['steps']} control steps)", window=args.window,
+                phase_starts=store.phase_starts, band_kind=args.band)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_replay(args) -> int:
+    from .analysis.replay import draw_replay, replay
+
+    result = replay(args.store, args.run_id, args.frozen)
+    run = result.run
+    f = result.records["fitness"]
+    print(f"run {run['id']}: {run_label(run)}, replicate {run['replicate']}: recomputed "
+          + ("bit-identical to the store" if result.matches_store else "DIFFERENT from the store"))
+    print(f"  learning: {len(f)} generations, mean F first 50 = {f[:50].mean():.3f}, "
+          f"last 100 = {f[-100:].mean():.3f}; {len(result.regions)} active regions at the end")
+    for r in result.regions:
+        print(f"    region {r['index']}: paratope ({', '.join(f'{v:.2f}' for v in r['paratope'])}), "
+              f"{r['visits']} visits, {r['antibodies']} antibodies")
+    if result.frozen_fitness is not None:
+        print(f"  frozen: {len(result.frozen_fitness)} generations, champions only: "
+              f"mean F = {result.frozen_fitness.mean():.3f} (sd {result.frozen_fitness.std():.3f})")
+    draw_replay(result, args.store, args.out)
+    print(f"wrote {args.out}")
+    return 0 if result.matches_store else 1

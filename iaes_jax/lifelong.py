@@ -62,9 +62,10 @@ class Record(NamedTuple):
     y: jnp.ndarray  # float32 m
 
 
-def lifelong_run(run_key, algo_params, schedule: Schedule, static: RunStatic):
+def lifelong_run(run_key, algo_params, schedule: Schedule, static: RunStatic, trace: bool = False):
     """Run one generation per entry of ``schedule.phase_of``, each with its phase's arena and
-    task parameters: ``(final (pose [3], algorithm state), records)``."""
+    task parameters: ``(final (pose [3], algorithm state), records)``; with ``trace``, the
+    records come with the path ``[G, T, 2]`` of every control step: ``(records, path)``."""
     family = FAMILIES[static.family]
     keys0 = generation_keys(run_key, 0)
     first = jax.tree.map(lambda x: x[0], schedule.arena)
@@ -81,7 +82,7 @@ def lifelong_run(run_key, algo_params, schedule: Schedule, static: RunStatic):
         epitope = sense(pose, z, arena, static.arena)
         state, choice, genome = family.ask(state, epitope, keys, algo_params, static.algo)
         ev = rollout(pose, genome, keys.evaluate, arena, task, static.arena, static.net, static.steps,
-                     algo_params.recovery_steps, static.max_recovery)
+                     algo_params.recovery_steps, static.max_recovery, trace)
         state, d = family.tell(state, choice, ev.fitness, keys, algo_params, static.algo)
         record = Record(
             fitness=ev.fitness, light=ev.light / static.steps, contacts=ev.contacts.astype(jnp.int16),
@@ -91,7 +92,32 @@ def lifelong_run(run_key, algo_params, schedule: Schedule, static: RunStatic):
             exhausted=d.exhausted, created=d.created, region_evicted=d.region_evicted,
             antibody_evicted=d.antibody_evicted, epitope=epitope, x=ev.pose[0], y=ev.pose[1],
         )
-        return (ev.pose, state), record
+        return (ev.pose, state), ((record, ev.path) if trace else record)
 
     generations = schedule.phase_of.shape[0]
     return jax.lax.scan(generation, (pose, state), (jnp.arange(generations), schedule.phase_of))
+
+
+def frozen_run(run_key, algo_params, pose, state, schedule: Schedule, static: RunStatic, generations: int,
+               first_generation: int):
+    """Continue a run without learning: each generation the champion for the current epitope
+    (``family.champion``) drives the robot, and nothing is updated. Uses the last phase of
+    ``schedule`` and the keys of generations ``first_generation, first_generation + 1, ...``.
+
+    ``-> (fitness [generations], path [generations, T, 2])``."""
+    family = FAMILIES[static.family]
+    last = schedule.phase_of[-1]
+    arena = jax.tree.map(lambda x: x[last], schedule.arena)
+    task = jax.tree.map(lambda x: x[last], schedule.task)
+
+    def generation(pose, g):
+        keys = generation_keys(run_key, g)
+        z = jax.random.normal(keys.sense, (static.arena.n_inputs,), jnp.float32)
+        epitope = sense(pose, z, arena, static.arena)
+        genome = family.champion(state, epitope, algo_params, static.algo)
+        ev = rollout(pose, genome, keys.evaluate, arena, task, static.arena, static.net, static.steps,
+                     algo_params.recovery_steps, static.max_recovery, True)
+        return ev.pose, (ev.fitness, ev.path)
+
+    _, (fitness, path) = jax.lax.scan(generation, pose, first_generation + jnp.arange(generations))
+    return fitness, path

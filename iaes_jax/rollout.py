@@ -28,6 +28,7 @@ class Evaluation(NamedTuple):
     obstacle: jnp.ndarray  # [] sum_t fO_t
     light: jnp.ndarray  # [] sum_t fP_t
     contacts: jnp.ndarray  # [] int32, physics sub-steps in contact with an obstacle
+    path: jnp.ndarray | None = None  # [steps, 2] positions after each scored step (``trace=True`` only)
 
 
 def noise_draws(key, steps: int, static: ArenaStatic, max_recovery: int = 0) -> jnp.ndarray:
@@ -46,7 +47,7 @@ def noise_draws(key, steps: int, static: ArenaStatic, max_recovery: int = 0) -> 
 
 
 def rollout(pose, genome, key, arena: ArenaParams, task: TaskParams, static: ArenaStatic,
-            net: NetSpec, steps: int, recovery=0, max_recovery: int = 0) -> Evaluation:
+            net: NetSpec, steps: int, recovery=0, max_recovery: int = 0, trace: bool = False) -> Evaluation:
     """Run ``genome [P]`` for ``steps`` scored control steps from ``pose [3]``; ``key`` draws the noise.
 
     ``recovery`` (an int array, ``<= max_recovery``) unscored steps run first [prior]: the
@@ -68,12 +69,13 @@ def rollout(pose, genome, key, arena: ArenaParams, task: TaskParams, static: Are
         scored = i >= max_recovery
         pose, touched = drive(pose, command, arena, static)
         return (pose, f_obstacle + jnp.where(scored, f_o, 0.0), f_light + jnp.where(scored, f_p, 0.0),
-                contacts + jnp.where(scored, touched, 0)), None
+                contacts + jnp.where(scored, touched, 0)), (pose[:2] if trace else None)
 
     zero = jnp.float32(0.0)
-    (pose, f_obstacle, f_light, contacts), _ = jax.lax.scan(
+    (pose, f_obstacle, f_light, contacts), path = jax.lax.scan(
         control_step, (pose, zero, zero, jnp.int32(0)), (jnp.arange(max_recovery + steps), z))
-    return Evaluation(pose, f_obstacle + f_light, f_obstacle, f_light, contacts)
+    path = path[max_recovery:] if trace else None
+    return Evaluation(pose, f_obstacle + f_light, f_obstacle, f_light, contacts, path)
 
 
 @partial(jax.jit, static_argnames=("static", "net", "steps"))

@@ -40,3 +40,38 @@ def firebird() -> World:
 @pytest.fixture(scope="session", params=["webots_epuck", "firebird_v"])
 def world(request) -> World:
     return _world(request.param)
+
+
+TINY = """
+name = "tiny"
+arena = "webots_epuck"
+task = "pt-oa"
+generations = 12
+replicates = 3
+seed = 5
+steps = 5
+
+[[algorithms]]
+name = "iaes"
+algorithm = "iaes"
+
+[[algorithms]]
+name = "hof"
+algorithm = "iaes-hof"
+params = { hof_size = 4 }
+
+[grid]
+epsilon = [0.3, 0.6]
+"""
+
+
+@pytest.fixture(scope="session")
+def reference_store(tmp_path_factory):
+    """A tiny sweep (12 runs, 12 generations of 5 steps), uninterrupted, in chunks of 4 runs."""
+    from iaes_jax.sweep import parse_sweep
+    from iaes_jax.sweep.runner import run_sweep
+
+    root = tmp_path_factory.mktemp("stores") / "reference"
+    manifest = run_sweep(parse_sweep(TINY, "tiny.toml"), root, chunk_runs=4, progress=False)
+    assert manifest["status"] == "complete"
+    return root

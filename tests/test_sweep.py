@@ -18,30 +18,9 @@ from iaes_jax.schema import SpecError
 from iaes_jax.sweep import StoreError, load_sweep, open_store, parse_sweep
 from iaes_jax.sweep.runner import dry_run_report, rerun, run_sweep
 
+from .conftest import TINY
+
 ROOT = Path(__file__).resolve().parents[1]
-
-TINY = """
-name = "tiny"
-arena = "webots_epuck"
-task = "pt-oa"
-generations = 12
-replicates = 3
-seed = 5
-steps = 5
-
-[[algorithms]]
-name = "iaes"
-algorithm = "iaes"
-
-[[algorithms]]
-name = "hof"
-algorithm = "iaes-hof"
-params = { hof_size = 4 }
-
-[grid]
-epsilon = [0.3, 0.6]
-"""
-
 
 def tiny(text: str = TINY, **replace) -> str:
     for old, new in replace.items():
@@ -149,16 +128,6 @@ def test_dry_run(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------
 # stores
-
-
-@pytest.fixture(scope="module")
-def reference_store(tmp_path_factory):
-    """The tiny sweep, uninterrupted, in chunks of 4 runs."""
-    root = tmp_path_factory.mktemp("stores") / "reference"
-    spec = parse_sweep(TINY, "tiny.toml")
-    manifest = run_sweep(spec, root, chunk_runs=4, progress=False)
-    assert manifest["status"] == "complete"
-    return root
 
 
 def test_store_layout_readable_with_numpy_and_json(reference_store):

@@ -210,16 +210,28 @@ def champion_concentrations(regions: Regions) -> jnp.ndarray:
     return jnp.take_along_axis(regions.concentration, regions.champ[:, None], axis=1)[:, 0]
 
 
+def affinities(regions: Regions, epitope) -> jnp.ndarray:
+    """Euclidean distance from ``epitope [E]`` to every paratope, +inf for inactive regions: ``[K]``."""
+    diff = epitope[None, :] - regions.paratope
+    squares = diff[:, 0] * diff[:, 0]
+    for e in range(1, diff.shape[1]):  # written out: the bits never depend on the batch shape
+        squares = squares + diff[:, e] * diff[:, e]
+    return jnp.where(regions.active, jnp.sqrt(squares), jnp.inf)
+
+
+def champion(state: State, epitope, params: Params, static: Static) -> jnp.ndarray:
+    """What the run has learned for ``epitope``: the champion ``[P]`` of the nearest active region."""
+    regions = state.regions
+    r = jnp.argmin(affinities(regions, epitope))
+    return regions.genome[r, regions.champ[r]]
+
+
 def ask(state: State, epitope, keys: GenerationKeys, params: Params, static: Static):
     """Recognise (or create) the region of ``epitope [E]`` and pick the genome to run.
 
     Returns ``(state, choice, genome [P])``; the archive itself is written by :func:`tell`."""
     regions = state.regions
-    diff = epitope[None, :] - regions.paratope
-    squares = diff[:, 0] * diff[:, 0]
-    for e in range(1, diff.shape[1]):  # written out: the bits never depend on the batch shape
-        squares = squares + diff[:, e] * diff[:, e]
-    psi = jnp.where(regions.active, jnp.sqrt(squares), jnp.inf)
+    psi = affinities(regions, epitope)
     nearest = jnp.argmin(psi)  # lowest index on ties
     create = psi[nearest] >= params.epsilon
     c_champ = champion_concentrations(regions)

@@ -97,3 +97,8 @@ def tell(state: State, choice: Choice, fitness, keys: GenerationKeys, params: Pa
         created=false, region_evicted=false, antibody_evicted=false,
     )
     return new, decision
+
+
+def champion(state: State, epitope, params: Params, static: Static) -> jnp.ndarray:
+    """What the run has learned: the champion ``[P]`` (the epitope is unused)."""
+    return state.champion

@@ -1,7 +1,15 @@
-"""Learning curves: mean fitness per group with a 95 % band (matplotlib, no screen needed)."""
+"""Learning curves: mean per group with a 95 % band, one panel per subset (matplotlib, no screen)."""
 from __future__ import annotations
 
 import numpy as np
+
+YLABELS = {
+    "fitness": "fitness F per generation",
+    "regions": "active regions",
+    "sigma": "mutation step size sigma",
+    "light": "mean light term fP per control step",
+    "contacts": "physics sub-steps in contact per generation",
+}
 
 
 def smooth(values: np.ndarray, window: int) -> np.ndarray:
@@ -15,33 +23,63 @@ def smooth(values: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
-def plot_curves(labels: list[str], values: np.ndarray, out: str, title: str, ylabel: str = "fitness F per generation",
-                window: int = 10, phase_starts: list[int] = ()) -> None:
-    """Mean of ``values [runs, G]`` per label with a 95 % t band across its runs, smoothed
-    over ``window`` generations; dashed lines where phases start. PNG/SVG/PDF by extension."""
+def band(values: np.ndarray, kind: str, seed: int = 0, resamples: int = 1000):
+    """Mean over runs and a 95 % band per generation: 't' (Student t) or 'bootstrap' (percentile)."""
+    from scipy import stats
+
+    mean = values.mean(axis=0)
+    n = values.shape[0]
+    if n < 2:
+        return mean, mean, mean
+    if kind == "t":
+        half = stats.t.ppf(0.975, n - 1) * values.std(axis=0, ddof=1) / np.sqrt(n)
+        return mean, mean - half, mean + half
+    if kind == "bootstrap":
+        rng = np.random.default_rng(seed)
+        picks = rng.integers(0, n, (resamples, n))
+        means = values[picks].mean(axis=1)  # [resamples, G]
+        return mean, np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
+    raise ValueError(f"--band: expected t or bootstrap, got '{kind}'")
+
+
+def plot_panels(panels: dict[str, tuple[list[str], np.ndarray]], out: str, title: str, ylabel: str,
+                xlabel: str = "generation", window: int = 10, phase_starts=(), band_kind: str = "t") -> None:
+    """One panel per entry of ``panels`` (title -> (label per run, values [runs, G])), each with the
+    mean per label and its 95 % band, smoothed over ``window`` generations; dashed lines where
+    phases start. PNG, SVG or PDF by extension."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from scipy import stats
 
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    g = np.arange(values.shape[1])
-    for label in dict.fromkeys(labels):
-        idx = [i for i, lab in enumerate(labels) if lab == label]
-        v = smooth(values[idx].astype(float), window)
-        mean = v.mean(axis=0)
-        ax.plot(g, mean, lw=1.5, label=f"{label} (n={len(idx)})")
-        if len(idx) > 1:
-            half = stats.t.ppf(0.975, len(idx) - 1) * v.std(axis=0, ddof=1) / np.sqrt(len(idx))
-            ax.fill_between(g, mean - half, mean + half, alpha=0.2)
-    for start in phase_starts:
-        ax.axvline(start, color="k", ls="--", lw=1)
-    ax.set_xlabel("generation (6 s of robot time each at T = 20)")
-    ax.set_ylabel(f"{ylabel}, mean of {window}" if window > 1 else ylabel)
-    ax.set_title(title, fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    n = len(panels)
+    cols = min(n, 2)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(6.2 * cols, 3.9 * rows), squeeze=False, sharey=True)
+    for ax, (panel, (labels, values)) in zip(axes.flat, panels.items()):
+        g = np.arange(values.shape[1])
+        for lab in dict.fromkeys(labels):
+            idx = [i for i, x in enumerate(labels) if x == lab]
+            mean, low, high = band(smooth(values[idx].astype(float), window), band_kind)
+            ax.plot(g, mean, lw=1.5, label=f"{lab} (n={len(idx)})")
+            ax.fill_between(g, low, high, alpha=0.2)
+        for start in phase_starts:
+            ax.axvline(start, color="k", ls="--", lw=1)
+        ax.set_title(panel, fontsize=9)
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(f"{ylabel}\n(mean of {window} generations)" if window > 1 else ylabel)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def plot_curves(labels: list[str], values: np.ndarray, out: str, title: str, ylabel: str = YLABELS["fitness"],
+                window: int = 10, phase_starts=()) -> None:
+    """A single panel of :func:`plot_panels`."""
+    plot_panels({"": (labels, values)}, out, title, ylabel, window=window, phase_starts=phase_starts)

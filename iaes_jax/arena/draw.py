@@ -30,21 +30,16 @@ def brightness_map(params: ArenaParams, static: ArenaStatic, resolution: int = 1
     return xs, ys, np.asarray(read(poses)).reshape(gy.shape)
 
 
-def draw_arena(params: ArenaParams, static: ArenaStatic, pose, title: str, out: str) -> None:
-    """Write the top view to ``out`` (PNG, SVG or PDF by extension)."""
-    import matplotlib
+def draw_floor(ax, params: ArenaParams, static: ArenaStatic, colorbar: bool = True) -> None:
+    """The arena on ``ax``: brightness shading, walls, boxes, the light."""
+    from matplotlib.patches import Polygon, Rectangle
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Polygon, Rectangle
-
-    pose = jnp.asarray(pose, jnp.float32)
     w, h = (float(v) for v in params.size)
-    fig, ax = plt.subplots(figsize=(6.4, 6.4 * h / w + 0.4))
     xs, ys, level = brightness_map(params, static)
     shade = ax.imshow(level, origin="lower", extent=(0, w, 0, h), cmap="magma", vmin=0, vmax=1, alpha=0.85)
-    fig.colorbar(shade, ax=ax, fraction=0.046, pad=0.04,
-                 label="brightness read facing the light (0 dark .. 1 bright)")
+    if colorbar:
+        ax.figure.colorbar(shade, ax=ax, fraction=0.046, pad=0.04,
+                           label="brightness read facing the light (0 dark .. 1 bright)")
     ax.add_patch(Rectangle((0, 0), w, h, fill=False, lw=3, ec="0.2"))
     corners = np.asarray(box_corners(params.box_pose, params.box_half))
     for i, poly in enumerate(corners):
@@ -53,6 +48,25 @@ def draw_arena(params: ArenaParams, static: ArenaStatic, pose, title: str, out: 
     on = float(params.light_on) > 0
     ax.plot([lx], [ly], marker="*", ms=18, mec="k", color="gold" if on else "0.6", ls="none",
             label=f"light ({'on' if on else 'off'}, {lz:.2f} m up)")
+    ax.set_xlim(-0.03 * w, 1.03 * w)
+    ax.set_ylim(-0.03 * h, 1.03 * h)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+
+
+def draw_arena(params: ArenaParams, static: ArenaStatic, pose, title: str, out: str) -> None:
+    """Write the top view with a robot at ``pose`` and its IR rays to ``out`` (PNG, SVG or PDF)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    pose = jnp.asarray(pose, jnp.float32)
+    w, h = (float(v) for v in params.size)
+    fig, ax = plt.subplots(figsize=(6.4, 6.4 * h / w + 0.4))
+    draw_floor(ax, params, static)
     x, y, theta = (float(v) for v in pose)
     r = static.robot_radius
     ax.add_patch(Circle((x, y), r, fc="#4c9be8", ec="k", label="robot"))
@@ -65,11 +79,6 @@ def draw_arena(params: ArenaParams, static: ArenaStatic, pose, title: str, out: 
         ax.plot([o[0], end[0]], [o[1], end[1]], color="lime", lw=1.5, label="IR rays" if i == 0 else None)
         ax.annotate(f"IR{i + 1}={epitope[i]:.2f}", end, fontsize=7, xytext=(3, 3), textcoords="offset points",
                     bbox=dict(fc="w", alpha=0.7, lw=0, pad=1), annotation_clip=False)
-    ax.set_xlim(-0.03 * w, 1.03 * w)
-    ax.set_ylim(-0.03 * h, 1.03 * h)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
     ax.set_title(f"{title}\nrobot at ({x:.2f} m, {y:.2f} m, {math.degrees(theta):.0f} deg): "
                  f"epitope = ({', '.join(f'{v:.2f}' for v in epitope)})", fontsize=9)
     ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
