@@ -103,10 +103,10 @@ def test_rollout_is_deterministic_and_batch_independent(epuck):
     poses, genomes, keys = _runs(epuck, 16)
     full = rollout_batch(poses, genomes, keys, epuck.params, PT_OA, epuck.static, NET, 20)
     part = rollout_batch(poses[3:5], genomes[3:5], keys[3:5], epuck.params, PT_OA, epuck.static, NET, 20)
-    for a, b in zip(full, part):
+    for a, b in zip(jax.tree.leaves(full), jax.tree.leaves(part)):
         np.testing.assert_array_equal(np.asarray(a)[3:5], b)
     again = rollout_batch(poses, genomes, keys, epuck.params, PT_OA, epuck.static, NET, 20)
-    for a, b in zip(full, again):
+    for a, b in zip(jax.tree.leaves(full), jax.tree.leaves(again)):
         np.testing.assert_array_equal(a, b)
 
 
