@@ -7,6 +7,7 @@ Points are ``[2]`` arrays in m, in the floor frame; a segment is
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 _PARALLEL = 1e-12
@@ -63,21 +64,19 @@ def ray_segment_distance(origin: jnp.ndarray, direction: jnp.ndarray, segments: 
     return jnp.where(hit, t, jnp.inf)
 
 
-def box_signed_distance(point: jnp.ndarray, box_pose: jnp.ndarray, box_half: jnp.ndarray):
-    """Signed distance from a point to each box's boundary, and the outward normal there.
-
-    ``point [2]``, ``box_pose [Nb, 3]``, ``box_half [Nb, 2]`` ->
-    ``(distance [Nb] in m, negative inside; normal [Nb, 2] unit vectors)``.
-    Moving the point by ``(r - distance) * normal`` puts it at distance ``r``."""
-    c, s = jnp.cos(box_pose[:, 2]), jnp.sin(box_pose[:, 2])
-    dx = point[0] - box_pose[:, 0]
-    dy = point[1] - box_pose[:, 1]
+def box_distance_one(point: jnp.ndarray, pose: jnp.ndarray, half: jnp.ndarray):
+    """Signed distance from a point to one box's boundary (negative inside) and the outward
+    normal there: ``point [2], pose [3], half [2] -> ([], [2])``. Moving the point by
+    ``(r - distance) * normal`` puts it at distance ``r``."""
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    dx = point[0] - pose[0]
+    dy = point[1] - pose[1]
     lx = c * dx + s * dy  # box frame
     ly = -s * dx + c * dy
     sx = jnp.where(lx >= 0, 1.0, -1.0)
     sy = jnp.where(ly >= 0, 1.0, -1.0)
-    qx = jnp.abs(lx) - box_half[:, 0]
-    qy = jnp.abs(ly) - box_half[:, 1]
+    qx = jnp.abs(lx) - half[0]
+    qy = jnp.abs(ly) - half[1]
     px, py = jnp.maximum(qx, 0.0), jnp.maximum(qy, 0.0)
     outside = jnp.sqrt(px * px + py * py)
     inside = jnp.minimum(jnp.maximum(qx, qy), 0.0)
@@ -86,5 +85,20 @@ def box_signed_distance(point: jnp.ndarray, box_pose: jnp.ndarray, box_half: jnp
     x_face = qx > qy
     nx = jnp.where(outside > 0, sx * px / safe, jnp.where(x_face, sx, 0.0))
     ny = jnp.where(outside > 0, sy * py / safe, jnp.where(x_face, 0.0, sy))
-    normal = jnp.stack([c * nx - s * ny, s * nx + c * ny], axis=-1)
-    return distance, normal
+    return distance, jnp.stack([c * nx - s * ny, s * nx + c * ny])
+
+
+def box_signed_distance(point: jnp.ndarray, box_pose: jnp.ndarray, box_half: jnp.ndarray):
+    """:func:`box_distance_one` for every box: ``[2], [Nb, 3], [Nb, 2] -> ([Nb] m, [Nb, 2])``."""
+    return jax.vmap(box_distance_one, in_axes=(None, 0, 0))(point, box_pose, box_half)
+
+
+def disk_overlaps_box(point: jnp.ndarray, radius, pose: jnp.ndarray, half: jnp.ndarray) -> jnp.ndarray:
+    """Whether a disk at ``point [2]`` of ``radius`` (m) overlaps one box (``pose [3]``,
+    ``half [2]``): the test ``box_distance_one(...)[0] < radius`` without a square root."""
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    dx = point[0] - pose[0]
+    dy = point[1] - pose[1]
+    px = jnp.maximum(jnp.abs(c * dx + s * dy) - half[0], 0.0)
+    py = jnp.maximum(jnp.abs(-s * dx + c * dy) - half[1], 0.0)
+    return px * px + py * py < radius * radius

@@ -13,9 +13,10 @@ Pose: ``[3]`` = x, y (m, floor frame) and heading (rad, counter-clockwise from +
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
-from .geometry import box_signed_distance
+from .geometry import box_distance_one, disk_overlaps_box
 from .model import ArenaParams, ArenaStatic
 
 SKIN = 1e-6  # m: a pushed-out disk is left this far from the box, so round-off never leaves it inside
@@ -23,21 +24,11 @@ SKIN = 1e-6  # m: a pushed-out disk is left this far from the box, so round-off 
 
 def body_velocity(command: jnp.ndarray, params: ArenaParams, static: ArenaStatic):
     """Wheel commands in [-1, 1] (``[2]``: left, right) -> (forward speed m/s, turn rate rad/s)."""
-    wheel = command * static.max_wheel_speed * params.wheel_gain * static.wheel_radius  # m/s at the rims
-    forward = 0.5 * (wheel[0] + wheel[1])
-    turn = (wheel[1] - wheel[0]) / static.axle
+    effective = command * params.wheel_gain  # constants factored out, so that equal wheels
+    rim = static.max_wheel_speed * static.wheel_radius  # give exactly zero turn even when XLA
+    forward = 0.5 * rim * (effective[0] + effective[1])  # contracts a product and a difference
+    turn = (rim / static.axle) * (effective[1] - effective[0])  # into one fused multiply-add
     return forward, turn
-
-
-def arc(pose: jnp.ndarray, forward, turn, dt: float) -> jnp.ndarray:
-    """Exact pose after ``dt`` s at constant forward speed and turn rate: ``[3] -> [3]``.
-
-    The chord of the arc has length ``v dt sinc(w dt / 2)`` and points along the
-    mean heading ``theta + w dt / 2``; this is exact for any turn rate, including 0."""
-    dtheta = turn * dt
-    chord = forward * dt * jnp.sinc(dtheta / (2 * jnp.pi))  # jnp.sinc(x) = sin(pi x) / (pi x)
-    mid = pose[2] + 0.5 * dtheta
-    return jnp.stack([pose[0] + chord * jnp.cos(mid), pose[1] + chord * jnp.sin(mid), pose[2] + dtheta])
 
 
 def resolve_contacts(previous: jnp.ndarray, proposed: jnp.ndarray, params: ArenaParams, static: ArenaStatic):
@@ -45,18 +36,19 @@ def resolve_contacts(previous: jnp.ndarray, proposed: jnp.ndarray, params: Arena
 
     Returns ``(position [2], in_contact bool)``; ``previous`` must be a valid position."""
     r = static.robot_radius
-    distance, normal = box_signed_distance(proposed, params.box_pose, params.box_half)
-    depth = r - distance  # [Nb], > 0 where the disk overlaps the box
-    # A sum over boxes whose order XLA may pick by batch shape: its bits are still fixed, as
-    # float addition is commutative and adding zeros is exact, so any order gives the same
-    # result while the disk overlaps at most two boxes at once (three would need three boxes
-    # within one robot diameter of each other).
-    push = jnp.sum(jnp.where(depth > 0, depth + SKIN, 0.0)[:, None] * normal, axis=0)
+    push = jnp.zeros(2, proposed.dtype)
+    contact = jnp.bool_(False)
+    for b in range(params.box_pose.shape[0]):  # box by box: arrays stay [runs], and the sum's order is fixed
+        distance, normal = box_distance_one(proposed, params.box_pose[b], params.box_half[b])
+        depth = r - distance  # > 0 where the disk overlaps the box
+        push = push + jnp.where(depth > 0, depth + SKIN, 0.0) * normal
+        contact = contact | (depth > 0)
     low, high = jnp.full((2,), r), params.size - r
     position = jnp.clip(proposed + push, low, high)
-    contact = jnp.any(depth > 0) | jnp.any((proposed < low) | (proposed > high))
-    after, _ = box_signed_distance(position, params.box_pose, params.box_half)
-    stuck = jnp.any(after < r)
+    contact = contact | jnp.any((proposed < low) | (proposed > high))
+    stuck = jnp.bool_(False)
+    for b in range(params.box_pose.shape[0]):
+        stuck = stuck | disk_overlaps_box(position, r, params.box_pose[b], params.box_half[b])
     return jnp.where(stuck, previous, position), contact
 
 
@@ -64,15 +56,28 @@ def drive(pose: jnp.ndarray, command: jnp.ndarray, params: ArenaParams, static: 
     """One control step (``static.substeps`` sub-steps of ``static.dt`` s) at a fixed wheel command.
 
     ``pose [3]``, ``command [2]`` in [-1, 1] -> ``(pose [3], contacts int32)``: the number of
-    sub-steps in which the proposed pose touched an obstacle. A heading that leaves [-pi, pi) is wrapped."""
+    sub-steps in which the proposed pose touched an obstacle. A heading that leaves [-pi, pi) is wrapped.
+
+    Each sub-step moves along the exact arc of constant wheel speeds: its chord has length
+    ``v dt sinc(w dt / 2)`` and points along the sub-step's mean heading ``theta + (k + 1/2) w dt``
+    (exact for any turn rate, including 0). Contacts change only the position, so the headings
+    are known in advance and the chord directions follow by rotating through ``w dt``."""
     forward, turn = body_velocity(command, params, static)
-    contacts = jnp.int32(0)
-    for _ in range(static.substeps):
-        moved = arc(pose, forward, turn, static.dt)
-        position, contact = resolve_contacts(pose[:2], moved[:2], params, static)
-        pose = jnp.concatenate([position, moved[2:]])
-        contacts = contacts + contact.astype(jnp.int32)
-    heading = pose[2]
+    dtheta = turn * static.dt
+    chord = forward * static.dt * jnp.sinc(dtheta / (2 * jnp.pi))  # jnp.sinc(x) = sin(pi x) / (pi x)
+    mid = pose[2] + 0.5 * dtheta
+    cx, cy = jnp.cos(mid), jnp.sin(mid)
+    rot_c, rot_s = jnp.cos(dtheta), jnp.sin(dtheta)
+
+    def substep(carry, _):
+        position, cx, cy, contacts = carry
+        proposed = position + chord * jnp.stack([cx, cy])
+        position, contact = resolve_contacts(position, proposed, params, static)
+        return (position, cx * rot_c - cy * rot_s, cy * rot_c + cx * rot_s, contacts + contact.astype(jnp.int32)), None
+
+    (position, _, _, contacts), _ = jax.lax.scan(substep, (pose[:2], cx, cy, jnp.int32(0)), None,
+                                                 length=static.substeps)
+    heading = pose[2] + static.substeps * dtheta
     outside = (heading < -jnp.pi) | (heading >= jnp.pi)
     heading = jnp.where(outside, jnp.mod(heading + jnp.pi, 2 * jnp.pi) - jnp.pi, heading)
-    return pose.at[2].set(heading), contacts
+    return jnp.concatenate([position, heading[None]]), contacts
