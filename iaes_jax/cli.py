@@ -110,6 +110,22 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--frozen", type=int, default=0, help="then N generations without learning")
     rep.add_argument("--out", required=True, help="image file (.png, .svg or .pdf)")
 
+    bn = sub.add_parser("bench", help="throughput of the lifelong workload (one JSON line per measurement)")
+    bn.add_argument("--arena", default="webots_epuck")
+    bn.add_argument("--task", default="pt-oa")
+    bn.add_argument("--algo", default="iaes-hof")
+    bn.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="parameter override")
+    bn.add_argument("--runs", type=int, default=2048)
+    bn.add_argument("--generations", type=int, default=100)
+    bn.add_argument("--steps", type=int, default=20, help="control steps T per generation")
+    bn.add_argument("--devices", type=int, default=None, help="CPU host devices (default: one per core)")
+    bn.add_argument("--noise", type=_on_off, default=True)
+    bn.add_argument("--backend", default="jax", choices=["jax", "numpy", "python", "all"],
+                    help="numpy/python also run jax and print the ratio")
+    bn.add_argument("--profile", action="store_true", help="also time each part of a control step")
+    bn.add_argument("--reference-runs", type=int, default=None,
+                    help="runs for the numpy (default 512) and python (default 8) backends")
+
     prm = sub.add_parser("params", help="list an algorithm's parameters and defaults")
     prm.add_argument("algo", help="one-plus-one, iaes or iaes-hof")
     return parser
@@ -139,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_rerun(args)
         if args.command == "compare":
             return cmd_compare(args)
+        if args.command == "bench":
+            return cmd_bench(args)
         if args.command == "plot":
             return cmd_plot(args)
         if args.command == "replay":
@@ -534,3 +552,27 @@ def cmd_replay(args) -> int:
     draw_replay(result, args.store, args.out)
     print(f"wrote {args.out}")
     return 0 if result.matches_store else 1
+
+
+def cmd_bench(args) -> int:
+    from .bench import bench_jax, bench_reference
+
+    for flag in ("runs", "generations", "steps"):
+        if getattr(args, flag) < 1:
+            raise ValueError(f"--{flag}: expected an integer >= 1, got {getattr(args, flag)}")
+    configs_for([args.algo], _overrides(args.set))  # validate before anything compiles
+    jax_result = bench_jax(args.arena, args.task, args.algo, args.runs, args.generations, args.steps, args.noise,
+                           _overrides(args.set))
+    print(json.dumps(jax_result))
+    others = {"numpy": ["numpy"], "python": ["python"], "all": ["numpy", "python"]}.get(args.backend, [])
+    for backend in others:
+        runs = args.reference_runs or (512 if backend == "numpy" else 8)
+        result = bench_reference(args.arena, args.task, runs, args.steps, args.noise, backend == "python")
+        result["jax_ratio"] = jax_result["control_steps_per_s"] / result["control_steps_per_s"]
+        print(json.dumps(result))
+    if args.profile:
+        from .bench import bench_components
+
+        for line in bench_components(args.arena, args.task):
+            print(json.dumps(line))
+    return 0

@@ -68,3 +68,23 @@ def test_two_host_devices_give_the_same_numbers():
     assert (one["devices"], two["devices"]) == (1, 2)
     for key in ("fitness_mean", "fitness_max", "contacts_mean"):
         assert one[key] == two[key]
+
+
+def test_bench_prints_one_json_line_per_measurement(capsys):
+    assert main(["bench", "--runs", "8", "--generations", "2", "--steps", "3", "--backend", "all",
+                 "--reference-runs", "2", "--algo", "one-plus-one"]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [line["backend"] for line in lines] == ["jax", "numpy", "python"]
+    jax_line = lines[0]
+    assert jax_line["workload"]["runs"] == 8 and jax_line["workload"]["T"] == 3
+    for key in ("control_steps_per_s", "substeps_per_s", "robot_s_per_wall_s", "compile_s", "steady_s",
+                "peak_rss_mib", "versions", "devices"):
+        assert key in jax_line
+    assert lines[1]["jax_ratio"] > 0 and lines[2]["workload"]["runs"] == 2
+
+
+def test_bench_rejects_bad_input(capsys):
+    assert main(["bench", "--runs", "0"]) == 2
+    assert "--runs: expected an integer >= 1, got 0" in capsys.readouterr().err
+    assert main(["bench", "--set", "epsilon=-1"]) == 2
+    assert "parameter 'epsilon': expected a number > 0" in capsys.readouterr().err
