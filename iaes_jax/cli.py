@@ -302,34 +302,6 @@ def configs_for(names: list[str], overrides: dict):
     return [configure(n, {k: v for k, v in overrides.items() if k in keys[n]}) for n in names]
 
 
-def summarise(results, generations: int) -> list[dict]:
-    """Per configuration: fitness early and late, regions, promotions, capacity hits."""
-    import numpy as np
-
-    rec = results.records
-    last = min(100, generations)
-    rows = []
-    configs = sorted({run["config"] for run in results.runs})
-    for c in configs:
-        idx = results.select(config=c)
-        f = rec["fitness"][idx]
-        late = f[:, -last:].mean(axis=1)
-        rows.append({
-            "algorithm": results.runs[idx[0]]["algorithm"], "runs": len(idx),
-            "first50": float(f[:, :50].mean()), f"last{last}": float(late.mean()),
-            f"last{last}_sd": float(late.std(ddof=1)) if len(idx) > 1 else 0.0,
-            "regions_created": float(rec["created"][idx].sum(axis=1).mean()),
-            "regions_active": float(rec["n_regions"][idx, -1].mean()),
-            "promotions": float(rec["promoted"][idx].sum(axis=1).mean()),
-            "degradations": float(rec["degraded"][idx].sum(axis=1).mean()),
-            "exhaustions": float(rec["exhausted"][idx].sum(axis=1).mean()),
-            "runs_region_capacity_hit": int(rec["region_evicted"][idx].any(axis=1).sum()),
-            "runs_hof_full": int(rec["antibody_evicted"][idx].any(axis=1).sum()),
-            "contacts_per_gen": float(np.mean(rec["contacts"][idx])),
-        })
-    return rows
-
-
 def cmd_run(args) -> int:
     from pathlib import Path
 
@@ -345,19 +317,13 @@ def cmd_run(args) -> int:
     get_task(args.task)
     results = run(configs, arena=spec, task=args.task, generations=args.generations, replicates=args.replicates,
                   seed=args.seed, steps=args.steps, noise=args.noise, devices=args.devices)
-    rows = summarise(results, args.generations)
+    from .analysis.summary import group_rows, markdown
+
     t = results.timings
     print(f"{spec.name}, task {args.task}, {args.generations} generations x {args.steps} control steps, "
           f"{args.replicates} replicates, seed {args.seed}; {t['runs']} runs on {t['devices']} device(s)")
-    last = min(100, args.generations)
-    print(f"| algorithm | first 50 F | last {last} F (sd) | regions created | active | promotions | "
-          f"degradations | exhaustions | runs: region cap hit | runs: HoF full |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for row in rows:
-        print(f"| {row['algorithm']} | {row['first50']:.3f} | {row[f'last{last}']:.3f} ({row[f'last{last}_sd']:.3f}) "
-              f"| {row['regions_created']:.1f} | {row['regions_active']:.1f} | {row['promotions']:.1f} | "
-              f"{row['degradations']:.1f} | {row['exhaustions']:.1f} | {row['runs_region_capacity_hit']} | "
-              f"{row['runs_hof_full']} |")
+    labels = [run["algorithm"] for run in results.runs]
+    print(markdown(group_rows(labels, results.records, args.generations), args.generations))
     print(f"compile {t['compile_s']:.1f} s, run {t['run_s']:.1f} s = {t['control_steps_per_s']:,.0f} control steps/s")
     if out is not None:
         write_records(out, results, vars(args))
