@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     rr.add_argument("run_id", type=int, help="run id (see the store's manifest.json)")
 
     cmp_ = sub.add_parser("compare", help="compare groups of a store's runs on a metric, with statistics")
-    cmp_.add_argument("store", help="result store directory")
+    cmp_.add_argument("store", nargs="+", help="result store directory (several: compared as one)")
     cmp_.add_argument("--by", required=True, help="grouping key(s), comma-separated: a parameter or algorithm")
     cmp_.add_argument("--within", default="", help="compare separately within each value of these keys")
     cmp_.add_argument("--metric", default="final", help="final | auc | regions | recovery")
@@ -96,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--csv", default=None, help="CSV file (default: beside the store)")
 
     plt_ = sub.add_parser("plot", help="learning curves of a store's runs with 95 % bands")
-    plt_.add_argument("store", help="result store directory")
+    plt_.add_argument("store", nargs="+", help="result store directory (several: plotted together)")
     plt_.add_argument("--by", default="algorithm", help="one curve per value of these keys")
     plt_.add_argument("--within", default="", help="one panel per value of these keys")
     plt_.add_argument("--metric", default="fitness", help="fitness | regions | sigma | light | contacts")
@@ -109,6 +109,20 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("run_id", type=int)
     rep.add_argument("--frozen", type=int, default=0, help="then N generations without learning")
     rep.add_argument("--out", required=True, help="image file (.png, .svg or .pdf)")
+
+    bl = sub.add_parser("baseline", help="an offline-optimised controller, evaluated with the online protocol")
+    bl.add_argument("--method", default="es", help="es (OpenAI-ES with optax.adam) or ppo (not available)")
+    bl.add_argument("--arena", default="webots_epuck")
+    bl.add_argument("--task", default="pt-oa")
+    bl.add_argument("--budget-generations", type=int, default=600,
+                    help="robot-time budget: that of one online run of this many generations")
+    bl.add_argument("--budget-multiplier", default="1", help="comma-separated multiples of the budget, e.g. 1,10,100")
+    bl.add_argument("--replicates", type=int, default=30)
+    bl.add_argument("--population", type=int, default=32, help="ES episodes per iteration (even)")
+    bl.add_argument("--steps", type=int, default=20, help="control steps T per episode / evaluation")
+    bl.add_argument("--seed", type=int, default=0)
+    bl.add_argument("--out", required=True, help="result store directory")
+    bl.add_argument("--force", action="store_true", help="replace a store that holds something else")
 
     bn = sub.add_parser("bench", help="throughput of the lifelong workload (one JSON line per measurement)")
     bn.add_argument("--arena", default="webots_epuck")
@@ -157,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_compare(args)
         if args.command == "bench":
             return cmd_bench(args)
+        if args.command == "baseline":
+            return cmd_baseline(args)
         if args.command == "plot":
             return cmd_plot(args)
         if args.command == "replay":
@@ -450,16 +466,17 @@ def cmd_compare(args) -> int:
     from pathlib import Path
 
     from .analysis.compare import compare_store, markdown, write_csv
-    from .sweep.store import open_store
+    from .sweep.store import merge_stores, open_store
 
     by, within = _keys(args.by), _keys(args.within)
     if not by:
         raise ValueError("--by: expected at least one key")
-    store = open_store(args.store)
+    store = merge_stores([open_store(s) for s in args.store])
     blocks = compare_store(store, by, within, args.metric, args.last, args.seed)
     print(markdown(blocks, by))
     name = f"compare-{args.metric}-by-{'-'.join(by)}" + (f"-within-{'-'.join(within)}" if within else "") + ".csv"
-    path = Path(args.csv) if args.csv else Path(args.store).resolve().parent / f"{Path(args.store).name}-{name}"
+    first = Path(args.store[0])
+    path = Path(args.csv) if args.csv else first.resolve().parent / f"{first.name}-{name}"
     write_csv(blocks, path)
     print(f"wrote {path}")
     return 0
@@ -470,10 +487,10 @@ def cmd_plot(args) -> int:
 
     from .analysis.compare import AnalysisError, check_keys, label, run_value
     from .analysis.curves import YLABELS, plot_panels
-    from .sweep.store import open_store
+    from .sweep.store import merge_stores, open_store
 
     by, within = _keys(args.by), _keys(args.within)
-    store = open_store(args.store)
+    store = merge_stores([open_store(s) for s in args.store])
     check_keys(store, by, "--by")
     check_keys(store, within, "--within")
     fields = {"fitness": "fitness", "regions": "n_regions", "sigma": "sigma", "light": "light",
@@ -541,4 +558,32 @@ def cmd_bench(args) -> int:
 
         for line in bench_components(args.arena, args.task):
             print(json.dumps(line))
+    return 0
+
+
+def cmd_baseline(args) -> int:
+    from .baselines.run import check_method
+
+    check_method(args.method)  # before importing brax or compiling anything
+    try:
+        multipliers = [float(m) for m in args.budget_multiplier.split(",") if m.strip()]
+    except ValueError:
+        raise ValueError(f"--budget-multiplier: expected numbers like 1,10,100, got '{args.budget_multiplier}'") from None
+    if not multipliers or min(multipliers) <= 0:
+        raise ValueError(f"--budget-multiplier: expected positive numbers, got '{args.budget_multiplier}'")
+    for flag in ("budget_generations", "replicates", "steps"):
+        if getattr(args, flag) < 1:
+            raise ValueError(f"--{flag.replace('_', '-')}: expected an integer >= 1, got {getattr(args, flag)}")
+    if args.population < 2 or args.population % 2:
+        raise ValueError(f"--population: expected an even integer >= 2, got {args.population}")
+    try:
+        import brax  # noqa: F401
+    except ImportError:
+        raise ValueError("iaes baseline needs brax: pip install 'iaes-jax[baselines]' (or -e '.[baselines]')") from None
+    from .baselines.run import run_baseline
+
+    manifest = run_baseline(args.method, args.arena, args.task, args.budget_generations, args.replicates,
+                            multipliers, args.out, args.seed, args.steps, args.population, args.force)
+    report_store(args.out)
+    del manifest
     return 0

@@ -161,3 +161,28 @@ def open_store(root: str | Path, allow_partial: bool = False) -> Store:
     records = {k: np.concatenate([p[k] for p in parts])[order] for k in parts[0]}
     runs = [manifest["runs"][i] for i in ids[order]]
     return Store(root, manifest, runs, records)
+
+
+def merge_stores(stores: list[Store]) -> Store:
+    """Several stores as one (e.g. an online sweep and an offline baseline): runs renumbered, each
+    with the name of its ``store``; they must have the same number of generations. Replicates pair
+    across stores only when the stores share their seed (same start poses); otherwise they are
+    made distinct, so comparisons across the stores are unpaired."""
+    if len(stores) == 1:
+        return stores[0]
+    generations = {s.generations for s in stores}
+    if len(generations) > 1:
+        raise StoreError("stores: expected the same number of generations in every store, got "
+                         + ", ".join(f"{s.root}: {s.generations}" for s in stores))
+    seeds = {s.manifest["sweep"].get("seed") for s in stores}
+    runs = []
+    for s in stores:
+        for run in s.runs:
+            replicate = run["replicate"] if len(seeds) == 1 else f"{s.manifest['sweep'].get('seed')}/{run['replicate']}"
+            runs.append({**run, "id": len(runs), "store": str(s.root), "replicate": replicate})
+    records = {k: np.concatenate([s.records[k] for s in stores]) for k in stores[0].records}
+    starts = sorted({g for s in stores for g in s.phase_starts})
+    manifest = {**stores[0].manifest, "runs": runs, "phase_starts": starts,
+                "sweep": {**stores[0].manifest["sweep"],
+                          "name": " + ".join(s.manifest["sweep"]["name"] for s in stores)}}
+    return Store(stores[0].root, manifest, runs, records)

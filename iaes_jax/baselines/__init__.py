@@ -1,0 +1,1 @@
+"""Offline baselines: controllers optimised offline, evaluated with the online protocol (imports brax)."""

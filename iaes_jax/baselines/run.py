@@ -1,0 +1,123 @@
+"""``iaes baseline``: train offline with a robot-time budget, evaluate with the online protocol,
+and write a result store that ``iaes compare`` / ``iaes plot`` read beside the online stores.
+
+Evaluation protocol (as the online runs): replicate i starts from the same collision-free
+pose as replicate i of an online sweep with the same seed, and runs ``generations``
+evaluations of T control steps each, continuing from wherever the robot is, with the
+same per-generation noise keys; the controller is the trained genome, fixed.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from ..algos import configure, one_plus_one
+from ..algos.common import generation_keys
+from ..arena.spec import load_arena
+from ..batch import run_static
+from ..controller import NetSpec
+from ..lifelong import Record, frozen_run
+from ..schedule import constant_schedule
+from ..sweep import store as st
+
+METHODS = ("es", "ppo")
+
+
+def check_method(method: str) -> None:
+    if method not in METHODS:
+        raise ValueError(f"--method: expected one of {', '.join(METHODS)}, got '{method}'")
+    if method == "ppo":
+        raise ValueError("--method ppo: not available: brax's PPO trains its own policy network (biased layers, "
+                         "a tanh-normal head), not the 4-7-2 tanh controller, and iaes-jax does not wire it up; "
+                         "use --method es")
+
+
+def evaluate(genomes, seed: int, arena: str, task: str, generations: int, steps: int, noise: bool = True):
+    """Online-protocol fitness ``[R, generations]`` of fixed genomes ``[R, P]`` (replicate r = row r)."""
+    spec = load_arena(arena)
+    static = run_static([configure("one-plus-one")], spec, steps)
+    schedule = constant_schedule(spec, task, generations, noise)
+    params = one_plus_one.make_params(configure("one-plus-one").params)
+    root = jax.random.key(seed)
+
+    def one(genome, replicate):
+        run_key = jax.random.fold_in(root, replicate)
+        keys0 = generation_keys(run_key, 0)
+        from ..arena.placement import random_free_pose
+
+        first = jax.tree.map(lambda x: x[0], schedule.arena)
+        pose = random_free_pose(keys0.start, first, static.arena)
+        state = one_plus_one.State(genome, jax.numpy.float32(0), genome, jax.numpy.float32(0), jax.numpy.bool_(False))
+        fitness, _ = frozen_run(run_key, params, pose, state, schedule, static, generations, 0)
+        return fitness
+
+    return np.asarray(jax.jit(jax.vmap(one))(genomes, jax.numpy.arange(genomes.shape[0])))
+
+
+def run_baseline(method: str, arena: str, task: str, generations: int, replicates: int, multipliers: list[float],
+                 out, seed: int = 0, steps: int = 20, population: int = 32, force: bool = False) -> dict:
+    check_method(method)
+    from ..adapters.brax_env import ArenaEnv
+    from .es import iterations_for, train
+
+    env, net = ArenaEnv(arena, task), NetSpec()
+    settings = {"method": method, "arena": arena, "task": task, "generations": generations, "replicates": replicates,
+                "multipliers": multipliers, "seed": seed, "steps": steps, "population": population}
+    fingerprint = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
+    runs, parts, curves, started = [], [], {}, time.perf_counter()
+    for m, multiplier in enumerate(multipliers):
+        iterations = iterations_for(generations, steps, population, multiplier)
+        keys = jax.vmap(lambda r: jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), m), r))(
+            jax.numpy.arange(replicates))
+        genomes, curve = jax.vmap(lambda k: train(k, env, net, steps, iterations, population))(keys)
+        parts.append(evaluate(genomes, seed, arena, task, generations, steps))
+        curves[str(multiplier)] = np.asarray(curve).mean(axis=0).tolist()
+        for r in range(replicates):
+            runs.append({"id": len(runs), "entry": f"offline-{method} x{multiplier:g}", "algorithm": f"offline-{method}",
+                         "point": {}, "replicate": r, "config": m, "group": 0, "chunk": 0,
+                         "params": {"budget": multiplier, "iterations": iterations, "population": population},
+                         "capacities": {}})
+    fitness = np.concatenate(parts).astype(np.float32)
+    records = _records(fitness)
+    manifest = {
+        "format": st.FORMAT, "fingerprint": fingerprint, "status": "complete", "kind": "baseline",
+        "sweep": {"name": f"offline-{method}", "arena": arena, "task": task, "generations": generations,
+                  "replicates": replicates, "seed": seed, "steps": steps, "source": "iaes baseline"},
+        "settings": settings, "training_curves": curves, "chunk_runs": len(runs), "phase_starts": [],
+        "runs": runs, "groups": [{"id": 0, "family": "baseline", "capacities": {}, "configs": list(
+            range(len(multipliers))), "runs": len(runs), "chunk_size": len(runs)}],
+        "chunks": [{"id": 0, "group": 0, "runs": [r["id"] for r in runs]}], "versions": st.versions(),
+        "timings": {"wall_s_process0": time.perf_counter() - started, "compile_s": 0.0, "run_s": 0.0,
+                    "peak_rss_mib": 0.0},
+    }
+    root = Path(out)
+    state = st.prepare(root, {**manifest, "status": "running"}, force)
+    if state == "resume" and st.chunk_done(root, 0):
+        return st.read_manifest(root)
+    st.write_chunk(root, 0, [r["id"] for r in runs], records, {"process": 0})
+    st.write_json(root / st.MANIFEST, manifest)
+    return manifest
+
+
+def _records(fitness: np.ndarray) -> dict:
+    """Records with the online runs' fields: the fitness measured, the rest zeros (no archive)."""
+    r, g = fitness.shape
+    out = {}
+    for name in Record._fields:
+        if name == "fitness":
+            out[name] = fitness
+        elif name == "epitope":
+            out[name] = np.zeros((r, g, 4), np.float32)
+        elif name in ("contacts", "region", "n_regions", "n_antibodies"):
+            out[name] = np.zeros((r, g), np.int16)
+        elif name in ("ran_champion", "promoted", "degraded", "exhausted", "created", "region_evicted",
+                      "antibody_evicted"):
+            out[name] = np.zeros((r, g), bool)
+        else:
+            out[name] = np.zeros((r, g), np.float32)
+    return out

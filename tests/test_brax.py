@@ -1,0 +1,84 @@
+"""The brax Env adapter and the offline ES baseline."""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+pytest.importorskip("brax")
+from brax import envs  # noqa: E402
+
+from iaes_jax.adapters.brax_env import ArenaEnv  # noqa: E402
+from iaes_jax.algos.common import random_genome  # noqa: E402
+from iaes_jax.arena import sense  # noqa: E402
+from iaes_jax.baselines.es import train  # noqa: E402
+from iaes_jax.cli import main  # noqa: E402
+from iaes_jax.controller import NetSpec, act  # noqa: E402
+from iaes_jax.rollout import rollout  # noqa: E402
+from iaes_jax.sweep import open_store  # noqa: E402
+
+NET = NetSpec()
+
+
+def test_the_adapter_follows_the_simulator(epuck):
+    env = ArenaEnv("webots_epuck", "pt-oa", noise=False)
+    pose = jnp.array([0.4, 0.3, 0.5])
+    genome = random_genome(jax.random.key(3), NET.genome_size) * 2
+    state = env.reset(jax.random.PRNGKey(0))
+    state = state.replace(pipeline_state=state.pipeline_state._replace(pose=pose),
+                          obs=sense(pose, jnp.zeros(4), env.params, env.static))
+    step = jax.jit(env.step)
+    total = 0.0
+    for _ in range(20):
+        state = step(state, act(genome, state.obs, NET))
+        total += float(state.reward)
+    ev = jax.jit(rollout, static_argnums=(5, 6, 7))(pose, genome, jax.random.key(1), env.params, env.task_params,
+                                                    env.static, NET, 20)
+    np.testing.assert_allclose(state.pipeline_state.pose, ev.pose, atol=1e-4)  # float32, jitted step by step
+    assert total == pytest.approx(float(ev.fitness), abs=1e-4)
+
+
+def test_registered_and_runs_through_brax_wrappers():
+    env = envs.get_environment("iaes_webots_epuck", task="oa")
+    wrapped = envs.training.wrap(env, episode_length=5)
+    state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), 4))
+    step = jax.jit(wrapped.step)
+    dones = []
+    for _ in range(7):
+        state = step(state, jnp.full((4, 2), 0.5))
+        dones.append(np.asarray(state.done))
+    assert state.obs.shape == (4, 4) and np.asarray(state.reward).shape == (4,)
+    assert dones[4].all() and not dones[5].any()  # episodes end after 5 steps and auto-reset
+    assert np.asarray(state.info["steps"]).tolist() == [2.0] * 4
+
+
+def test_es_improves_a_tiny_problem():
+    env = ArenaEnv("webots_epuck", "oa")
+    _, curve = train(jax.random.PRNGKey(1), env, NET, 5, 12, 16)
+    curve = np.asarray(curve)
+    assert curve[-4:].mean() > curve[:4].mean()
+
+
+def test_baseline_errors(tmp_path, capsys):
+    assert main(["baseline", "--method", "cma", "--out", str(tmp_path / "b")]) == 2
+    assert "--method: expected one of es, ppo, got 'cma'" in capsys.readouterr().err
+    assert main(["baseline", "--method", "ppo", "--out", str(tmp_path / "b")]) == 2
+    assert "--method ppo: not available" in capsys.readouterr().err
+    assert main(["baseline", "--budget-multiplier", "1,x", "--out", str(tmp_path / "b")]) == 2
+    assert "--budget-multiplier: expected numbers like 1,10,100" in capsys.readouterr().err
+
+
+def test_baseline_store_compares_beside_an_online_store(reference_store, tmp_path, capsys):
+    out = tmp_path / "es"
+    assert main(["baseline", "--budget-generations", "12", "--replicates", "3", "--budget-multiplier", "1,4",
+                 "--population", "4", "--steps", "5", "--out", str(out)]) == 0
+    store = open_store(out)
+    assert store.records["fitness"].shape == (6, 12) and store.runs[3]["entry"] == "offline-es x4"
+    capsys.readouterr()
+    assert main(["compare", str(reference_store), str(out), "--by", "algorithm", "--last", "5",
+                 "--csv", str(tmp_path / "c.csv")]) == 0
+    text = capsys.readouterr().out
+    assert "| offline-es x1 | 3 |" in text and "| iaes | 6 |" in text
+    assert "unpaired; omnibus: Kruskal-Wallis" in text  # different seeds: no pairing across stores
+    assert main(["plot", str(reference_store), str(out), "--out", str(tmp_path / "p.png")]) == 0
