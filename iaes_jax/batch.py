@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .algos import AlgoConfig, ConfigError, configure
+from .algos import ONLINE, AlgoConfig, ConfigError, configure
 from .arena.model import arena_static
 from .arena.spec import ArenaSpec, load_arena
 from .controller import NetSpec
@@ -118,6 +118,10 @@ def run(configs: AlgoConfig | list[AlgoConfig], arena: str | ArenaSpec = "webots
     configs = [configs] if isinstance(configs, AlgoConfig) else list(configs)
     if not configs:
         raise ConfigError("run: expected at least one algorithm configuration")
+    for config in configs:
+        if config.family not in ONLINE:
+            raise ConfigError(f"run: '{config.name}' is an offline baseline, not an online algorithm: "
+                              "use `iaes baseline` or name it in a sweep file")
     for name, value in (("generations", generations), ("replicates", replicates), ("steps", steps)):
         if not isinstance(value, int) or value < 1:
             raise ConfigError(f"run: '{name}': expected an integer >= 1, got {value!r}")

@@ -309,6 +309,8 @@ def configs_for(names: list[str], overrides: dict):
     from .algos import canonical_name, configure, parameter_table
 
     names = [canonical_name(n) for n in names]
+    if "offline-es" in names:
+        raise ValueError("--algo offline-es: an offline baseline: use `iaes baseline` or name it in a sweep file")
     keys = {n: {k for k, _, _ in parameter_table(n)} for n in names}
     for key in overrides:
         if not any(key in keys[n] for n in names):

@@ -95,7 +95,7 @@ def test_compare_errors(reference_store, tmp_path, capsys):
     assert main(["compare", str(tmp_path / "nowhere"), "--by", "epsilon"]) == 2
     assert "no such result store" in capsys.readouterr().err
     assert main(["compare", str(reference_store), "--by", "espilon"]) == 2
-    assert "--by: unknown key 'espilon': expected algorithm or a parameter" in capsys.readouterr().err
+    assert "--by: unknown key 'espilon': expected algorithm, config or a parameter" in capsys.readouterr().err
     assert main(["compare", str(reference_store), "--by", "epsilon", "--metric", "recovery"]) == 2
     assert "--metric recovery: expected a store with phase changes" in capsys.readouterr().err
     with pytest.raises(AnalysisError, match="--metric: expected one of final, auc, regions, recovery"):

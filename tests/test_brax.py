@@ -82,3 +82,44 @@ def test_baseline_store_compares_beside_an_online_store(reference_store, tmp_pat
     assert "| offline-es x1 | 3 |" in text and "| iaes | 6 |" in text
     assert "unpaired; omnibus: Kruskal-Wallis" in text  # different seeds: no pairing across stores
     assert main(["plot", str(reference_store), str(out), "--out", str(tmp_path / "p.png")]) == 0
+
+
+BASELINE_SWEEP = """
+name = "with-baseline"
+arena = "webots_epuck"
+task = "pt-oa"
+generations = 12
+replicates = 3
+seed = 5
+steps = 5
+
+[[algorithms]]
+name = "iaes"
+algorithm = "iaes"
+
+[[algorithms]]
+name = "es"
+algorithm = "offline-es"
+params = { population = 4 }
+
+[grid]
+budget = [1, 4]
+"""
+
+
+def test_a_sweep_entry_can_name_the_baseline(tmp_path, capsys):
+    path = tmp_path / "sweep.toml"
+    path.write_text(BASELINE_SWEEP)
+    root = tmp_path / "store"
+    assert main(["sweep", str(path), "--out", str(root), "--no-progress"]) == 0
+    store = open_store(root)
+    assert [r["entry"] for r in store.runs] == ["iaes"] * 3 + ["es"] * 6
+    assert [r["point"] for r in store.runs[3:9:3]] == [{"budget": 1}, {"budget": 4}]
+    assert np.isfinite(store.records["fitness"]).all() and store.records["n_regions"][3:].max() == 0
+    capsys.readouterr()
+    assert main(["compare", str(root), "--by", "algorithm,budget", "--last", "5", "--csv", str(tmp_path / "c")]) == 0
+    assert main(["rerun", str(root), "4"]) == 2
+    assert "is an offline baseline" in capsys.readouterr().err
+    path.write_text(BASELINE_SWEEP.replace("population = 4", "population = 5"))
+    assert main(["sweep", str(path), "--out", str(tmp_path / "other")]) == 2
+    assert "key 'algorithms[1].params': parameter 'population': expected an even integer" in capsys.readouterr().err

@@ -22,7 +22,7 @@ from ..arena.kinematics import drive
 from ..arena.model import arena_params, arena_static
 from ..arena.placement import random_free_pose
 from ..arena.sensors import ray_obstacles, sense
-from ..arena.spec import load_arena
+from ..arena.spec import ArenaSpec, load_arena
 from ..tasks import get_task, step_fitness
 
 
@@ -36,8 +36,8 @@ class Robot(NamedTuple):
 class ArenaEnv(Env):
     """An arena and task as a brax environment (no brax physics: our own kinematics)."""
 
-    def __init__(self, arena: str = "webots_epuck", task: str = "pt-oa", noise: bool = True, **kwargs):
-        spec = load_arena(arena)
+    def __init__(self, arena="webots_epuck", task: str = "pt-oa", noise: bool = True, **kwargs):
+        spec = arena if isinstance(arena, ArenaSpec) else load_arena(arena)
         self._task = get_task(task)
         self.static = arena_static(spec)
         self.params = self._task.arena(arena_params(spec, noise=noise))

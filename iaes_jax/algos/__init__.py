@@ -10,6 +10,7 @@ name            family         preset
 one-plus-one    one_plus_one   (alias ``1+1``)
 iaes            iaes           ``hof_size = 1``
 iaes-hof        iaes           ``hof_size = 8``
+offline-es      offline_es     (the offline baseline; sweeps only)
 =============== ============== ==================
 
 :func:`configure` turns a name and overrides into a validated :class:`AlgoConfig`;
@@ -19,14 +20,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from . import iaes, one_plus_one
+from . import iaes, offline_es, one_plus_one
 from .params import ConfigError, resolve
 
-FAMILIES = {"one_plus_one": one_plus_one, "iaes": iaes}
+FAMILIES = {"one_plus_one": one_plus_one, "iaes": iaes, "offline_es": offline_es}
+ONLINE = ("one_plus_one", "iaes")  # families with init / ask / tell
 ALGORITHMS = {
     "one-plus-one": ("one_plus_one", {}),
     "iaes": ("iaes", {"hof_size": 1}),
     "iaes-hof": ("iaes", {"hof_size": 8}),
+    "offline-es": ("offline_es", {}),  # the offline baseline, for sweep files (run by iaes_jax.baselines)
 }
 ALIASES = {"1+1": "one-plus-one", "oneplusone": "one-plus-one", "one_plus_one": "one-plus-one",
            "iaes_hof": "iaes-hof"}

@@ -1,7 +1,7 @@
 """``iaes compare``: groups of stored runs compared on one metric, with the right tests.
 
 Groups are the distinct values of the ``--by`` keys (a swept or fixed parameter such
-as ``epsilon``, or ``algorithm``, the entry name), optionally compared separately
+as ``epsilon``, ``algorithm`` (the entry name) or ``config`` (entry and grid point)), optionally compared separately
 within each value of the ``--within`` keys. Runs that lack a ``--by`` key (the
 (1+1) has no epsilon) are left out, and the output says so.
 """
@@ -15,7 +15,7 @@ import numpy as np
 from . import metrics as mt
 from .stats import Comparison, bootstrap_ci, compare_groups
 
-ALGORITHM_KEYS = ("algorithm", "entry")
+ALGORITHM_KEYS = ("algorithm", "entry", "config")  # config: the entry and its grid point
 
 
 class AnalysisError(ValueError):
@@ -24,6 +24,9 @@ class AnalysisError(ValueError):
 
 def run_value(run: dict, key: str):
     """A run's value for a grouping key: its entry for 'algorithm'/'entry', else a parameter."""
+    if key == "config":
+        point = ", ".join(f"{k}={v}" for k, v in run["point"].items())
+        return f"{run['entry']} {point}".strip()
     if key in ALGORITHM_KEYS:
         return run["entry"]
     if key in run["point"]:
@@ -37,7 +40,7 @@ def check_keys(store, keys: list[str], flag: str) -> None:
         known |= set(run["params"]) | set(run["point"])
     for key in keys:
         if key not in known:
-            raise AnalysisError(f"{flag}: unknown key '{key}': expected algorithm or a parameter of the runs "
+            raise AnalysisError(f"{flag}: unknown key '{key}': expected algorithm, config or a parameter of the runs "
                                 f"({', '.join(sorted(known - set(ALGORITHM_KEYS)))})")
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..algos import configure, one_plus_one
 from ..algos.common import generation_keys
-from ..arena.spec import load_arena
+from ..arena.spec import ArenaSpec, load_arena
 from ..batch import run_static
 from ..controller import NetSpec
 from ..lifelong import Record, frozen_run
@@ -37,9 +37,10 @@ def check_method(method: str) -> None:
                          "use --method es")
 
 
-def evaluate(genomes, seed: int, arena: str, task: str, generations: int, steps: int, noise: bool = True):
-    """Online-protocol fitness ``[R, generations]`` of fixed genomes ``[R, P]`` (replicate r = row r)."""
-    spec = load_arena(arena)
+def evaluate(genomes, replicates, seed: int, arena, task: str, generations: int, steps: int, noise: bool = True):
+    """Online-protocol fitness ``[R, generations]`` of fixed genomes ``[R, P]``, row r evaluated as
+    replicate ``replicates[r]`` of a sweep with ``seed`` (same start pose, same noise keys)."""
+    spec = arena if isinstance(arena, ArenaSpec) else load_arena(arena)
     static = run_static([configure("one-plus-one")], spec, steps)
     schedule = constant_schedule(spec, task, generations, noise)
     params = one_plus_one.make_params(configure("one-plus-one").params)
@@ -56,27 +57,38 @@ def evaluate(genomes, seed: int, arena: str, task: str, generations: int, steps:
         fitness, _ = frozen_run(run_key, params, pose, state, schedule, static, generations, 0)
         return fitness
 
-    return np.asarray(jax.jit(jax.vmap(one))(genomes, jax.numpy.arange(genomes.shape[0])))
+    return np.asarray(jax.jit(jax.vmap(one))(genomes, jax.numpy.asarray(replicates, jax.numpy.uint32)))
+
+
+def train_and_evaluate(arena, task: str, generations: int, steps: int, budget: float, population: int, seed: int,
+                       index: int, replicates: list[int], noise: bool = True, spec=None) -> np.ndarray:
+    """Train one controller per replicate with ``budget`` x one online run's robot time (training
+    key ``fold_in(fold_in(PRNGKey(seed), index), replicate)``), then :func:`evaluate` them."""
+    from ..adapters.brax_env import ArenaEnv
+    from .es import iterations_for, train
+
+    spec = spec or load_arena(arena)
+    env, net = ArenaEnv(spec, task, noise), NetSpec()
+    iterations = iterations_for(generations, steps, population, budget)
+    base = jax.random.fold_in(jax.random.PRNGKey(seed), index)
+    keys = jax.vmap(lambda r: jax.random.fold_in(base, r))(jax.numpy.asarray(replicates, jax.numpy.uint32))
+    genomes, _ = jax.vmap(lambda k: train(k, env, net, steps, iterations, population))(keys)
+    return evaluate(genomes, replicates, seed, spec, task, generations, steps, noise)
 
 
 def run_baseline(method: str, arena: str, task: str, generations: int, replicates: int, multipliers: list[float],
                  out, seed: int = 0, steps: int = 20, population: int = 32, force: bool = False) -> dict:
     check_method(method)
-    from ..adapters.brax_env import ArenaEnv
-    from .es import iterations_for, train
+    from .es import iterations_for
 
-    env, net = ArenaEnv(arena, task), NetSpec()
     settings = {"method": method, "arena": arena, "task": task, "generations": generations, "replicates": replicates,
                 "multipliers": multipliers, "seed": seed, "steps": steps, "population": population}
     fingerprint = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
-    runs, parts, curves, started = [], [], {}, time.perf_counter()
+    runs, parts, started = [], [], time.perf_counter()
     for m, multiplier in enumerate(multipliers):
         iterations = iterations_for(generations, steps, population, multiplier)
-        keys = jax.vmap(lambda r: jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), m), r))(
-            jax.numpy.arange(replicates))
-        genomes, curve = jax.vmap(lambda k: train(k, env, net, steps, iterations, population))(keys)
-        parts.append(evaluate(genomes, seed, arena, task, generations, steps))
-        curves[str(multiplier)] = np.asarray(curve).mean(axis=0).tolist()
+        parts.append(train_and_evaluate(arena, task, generations, steps, multiplier, population, seed, m,
+                                        list(range(replicates))))
         for r in range(replicates):
             runs.append({"id": len(runs), "entry": f"offline-{method} x{multiplier:g}", "algorithm": f"offline-{method}",
                          "point": {}, "replicate": r, "config": m, "group": 0, "chunk": 0,
@@ -88,7 +100,7 @@ def run_baseline(method: str, arena: str, task: str, generations: int, replicate
         "format": st.FORMAT, "fingerprint": fingerprint, "status": "complete", "kind": "baseline",
         "sweep": {"name": f"offline-{method}", "arena": arena, "task": task, "generations": generations,
                   "replicates": replicates, "seed": seed, "steps": steps, "source": "iaes baseline"},
-        "settings": settings, "training_curves": curves, "chunk_runs": len(runs), "phase_starts": [],
+        "settings": settings, "chunk_runs": len(runs), "phase_starts": [],
         "runs": runs, "groups": [{"id": 0, "family": "baseline", "capacities": {}, "configs": list(
             range(len(multipliers))), "runs": len(runs), "chunk_size": len(runs)}],
         "chunks": [{"id": 0, "group": 0, "runs": [r["id"] for r in runs]}], "versions": st.versions(),

@@ -136,13 +136,17 @@ def run_sweep(spec: SweepSpec, out: str | Path, chunk_runs: int = 2048, force: b
         if stop_after is not None and n >= stop_after:
             break
         group = manifest["groups"][chunk["group"]]
-        if group["id"] not in statics:
-            statics[group["id"]] = run_static([spec.configs[c] for c in group["configs"]], spec.arena, spec.steps)
         runs = [manifest["runs"][i] for i in chunk["runs"]]
-        keys, algo_params = run_inputs([spec.configs[r["config"]] for r in runs], [r["replicate"] for r in runs],
-                                       spec.seed)
-        records, _, t = execute(statics[group["id"]], keys, algo_params, schedule, sharding,
-                                pad_to=group["chunk_size"])
+        if group["family"] == "offline_es":
+            records, t = baseline_records(spec, runs)
+        else:
+            if group["id"] not in statics:
+                statics[group["id"]] = run_static([spec.configs[c] for c in group["configs"]], spec.arena,
+                                                  spec.steps)
+            keys, algo_params = run_inputs([spec.configs[r["config"]] for r in runs],
+                                           [r["replicate"] for r in runs], spec.seed)
+            records, _, t = execute(statics[group["id"]], keys, algo_params, schedule, sharding,
+                                    pad_to=group["chunk_size"])
         meta = {"process": process_id, "devices": session["devices"], **t}
         st.write_chunk(root, chunk["id"], chunk["runs"], records, meta)
         session["chunks"].append(chunk["id"])
@@ -156,6 +160,27 @@ def run_sweep(spec: SweepSpec, out: str | Path, chunk_runs: int = 2048, force: b
     if process_id != 0:
         return session
     return finalise(root, manifest, num_processes, wait_timeout if stop_after is None else 0.0)
+
+
+def baseline_records(spec: SweepSpec, runs: list[dict]):
+    """Records of offline-baseline runs: train each run's controller, evaluate it online-style."""
+    if len(spec.phases) > 1:
+        raise ValueError(f"{spec.source}: an offline baseline entry needs a sweep without phases")
+    from ..baselines.run import train_and_evaluate
+
+    start = time.perf_counter()
+    fitness = np.zeros((len(runs), spec.generations), np.float32)
+    by_config: dict[int, list[int]] = {}
+    for i, run in enumerate(runs):
+        by_config.setdefault(run["config"], []).append(i)
+    for c, rows in by_config.items():
+        params = spec.configs[c].params
+        fitness[rows] = train_and_evaluate(spec.arena.source, spec.task, spec.generations, spec.steps,
+                                           params["budget"], params["population"], spec.seed, c,
+                                           [runs[i]["replicate"] for i in rows], spec.noise, spec.arena)
+    from ..baselines.run import _records
+
+    return _records(fitness), {"compile_s": 0.0, "run_s": 0.0, "baseline_s": time.perf_counter() - start}
 
 
 def _wait_for_manifest(root: Path, fingerprint: str, timeout: float) -> str:
@@ -191,7 +216,8 @@ def finalise(root: Path, manifest: dict, num_processes: int, wait_timeout: float
     compile_s = sum(s["compile_s"] for p in processes for s in p["sessions"])
     wall = sum(s["wall_s"] for p in processes for s in p["sessions"] if p["process"] == 0)
     runs = len(manifest["runs"])
-    steps = runs * manifest["sweep"]["generations"] * manifest["sweep"]["steps"]
+    online = sum(1 for r in manifest["runs"] if r["algorithm"] != "offline-es")  # baselines train instead
+    steps = online * manifest["sweep"]["generations"] * manifest["sweep"]["steps"]
     peak = max(s.get("peak_rss_mib", 0.0) for p in processes for s in p["sessions"])
     final = {**manifest, "status": "incomplete" if missing else "complete", "missing_chunks": missing,
              "num_processes": num_processes, "processes": processes,
@@ -211,6 +237,8 @@ def rerun(root: str | Path, run_id: int):
     if not 0 <= run_id < len(manifest["runs"]):
         raise st.StoreError(f"{root}: no run {run_id}: expected an id in 0..{len(manifest['runs']) - 1}")
     run = manifest["runs"][run_id]
+    if run.get("algorithm") == "offline-es":
+        raise st.StoreError(f"{root}: run {run_id} is an offline baseline; rerun re-runs online runs")
     rows = [i for i, r in enumerate(store.runs) if r["id"] == run_id]
     if not rows:
         raise st.StoreError(f"{root}: run {run_id} is in chunk {run['chunk']}, which is not finished yet")

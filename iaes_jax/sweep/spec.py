@@ -160,6 +160,12 @@ def parse_sweep(text: str, file: str, base: Path | None = None, arena_text: str 
         entries.append(Entry(entry_name, algorithm, dict(params)))
     if not entries:
         raise top.fail("algorithms", "at least one [[algorithms]] entry")
+    if any(e.algorithm == "offline-es" for e in entries):
+        try:
+            import brax  # noqa: F401
+        except ImportError:
+            raise SpecError(f"{file}: key 'algorithms': an offline-es entry needs brax: "
+                            "pip install 'iaes-jax[baselines]'") from None
 
     grid_raw = top.raw("grid", {}, required=False)
     if not isinstance(grid_raw, dict):
