@@ -11,7 +11,6 @@ compared with does strictly more work.
 """
 from __future__ import annotations
 
-import platform
 import resource
 import time
 
@@ -23,12 +22,9 @@ def _peak_rss_mib() -> float:
 
 
 def _versions() -> dict:
-    import jax
+    from .sweep.store import versions
 
-    from . import __version__
-
-    return {"iaes_jax": __version__, "jax": jax.__version__, "numpy": np.__version__,
-            "python": platform.python_version()}
+    return versions()
 
 
 def _rates(control_steps: int, seconds: float, substeps: int, period: float) -> dict:

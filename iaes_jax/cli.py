@@ -584,8 +584,7 @@ def cmd_baseline(args) -> int:
         raise ValueError("iaes baseline needs brax: pip install 'iaes-jax[baselines]' (or -e '.[baselines]')") from None
     from .baselines.run import run_baseline
 
-    manifest = run_baseline(args.method, args.arena, args.task, args.budget_generations, args.replicates,
-                            multipliers, args.out, args.seed, args.steps, args.population, args.force)
+    run_baseline(args.method, args.arena, args.task, args.budget_generations, args.replicates, multipliers,
+                 args.out, args.seed, args.steps, args.population, args.force)
     report_store(args.out)
-    del manifest
     return 0
