@@ -36,7 +36,6 @@ class Results:
 
     runs: list[dict]  # one entry per run: algorithm, replicate, parameters
     records: dict[str, np.ndarray]  # field -> [runs, generations, ...]
-    final_states: list | None = None  # per compile group, the final (pose, state) as numpy pytrees
     timings: dict = field(default_factory=dict)
 
     def select(self, **where) -> np.ndarray:
@@ -45,11 +44,11 @@ class Results:
                          if all(run.get(k, run["params"].get(k)) == v for k, v in where.items())], int)
 
 
-@partial(jax.jit, static_argnames=("static", "keep_state"))
-def _run_group(run_keys, algo_params, schedule: Schedule, static: RunStatic, keep_state: bool):
+@partial(jax.jit, static_argnames=("static",))
+def _run_group(run_keys, algo_params, schedule: Schedule, static: RunStatic):
     one = partial(lifelong_run, schedule=schedule, static=static)
-    final, records = jax.vmap(one)(run_keys, algo_params)
-    return (final, records) if keep_state else (None, records)
+    _, records = jax.vmap(one)(run_keys, algo_params)
+    return records
 
 
 _COMPILED: dict = {}  # lowered-and-compiled programs by what fixes them
@@ -82,9 +81,8 @@ def run_inputs(configs: list[AlgoConfig], replicates: list[int], seed: int):
     return keys, algo_params
 
 
-def execute(static: RunStatic, keys, algo_params, schedule: Schedule, sharding=None, pad_to: int | None = None,
-            keep_state: bool = False):
-    """Run one batch on the local devices: ``(records {field: numpy [N, G, ...]}, final, timings)``.
+def execute(static: RunStatic, keys, algo_params, schedule: Schedule, sharding=None, pad_to: int | None = None):
+    """Run one batch on the local devices: ``(records {field: numpy [N, G, ...]}, timings)``.
 
     The run axis is padded (to ``pad_to`` runs if given, so equal-sized chunks share one
     compile; see :func:`~.devices.padded_size`) and sharded; padding is dropped."""
@@ -94,24 +92,22 @@ def execute(static: RunStatic, keys, algo_params, schedule: Schedule, sharding=N
     (keys, algo_params), _ = pad_runs((keys, algo_params), target)
     keys, algo_params = shard_runs((keys, algo_params), sharding)
     start = time.perf_counter()
-    signature = (static, keep_state, target, sharding, jax.tree.map(lambda x: (x.shape, x.dtype), schedule))
+    signature = (static, target, sharding, jax.tree.map(lambda x: (x.shape, x.dtype), schedule))
     compiled = _COMPILED.get(signature)
     if compiled is None:  # one compile per group and chunk size, however many chunks
-        compiled = _run_group.lower(keys, algo_params, schedule, static, keep_state).compile()
+        compiled = _run_group.lower(keys, algo_params, schedule, static).compile()
         _COMPILED[signature] = compiled
     compile_s = time.perf_counter() - start
     start = time.perf_counter()
-    final, records = jax.block_until_ready(compiled(keys, algo_params, schedule))
+    records = jax.block_until_ready(compiled(keys, algo_params, schedule))
     run_s = time.perf_counter() - start
     records = {k: np.asarray(v)[:count] for k, v in records._asdict().items()}
-    if keep_state:
-        final = jax.tree.map(lambda x: np.asarray(x)[:count], final)
-    return records, final, {"compile_s": compile_s, "run_s": run_s, "padded_runs": target}
+    return records, {"compile_s": compile_s, "run_s": run_s, "padded_runs": target}
 
 
 def run(configs: AlgoConfig | list[AlgoConfig], arena: str | ArenaSpec = "webots_epuck", task: str = "pt-oa",
         generations: int = 600, replicates: int = 10, seed: int = 0, steps: int = 20, noise: bool = True,
-        devices: int | None = None, keep_state: bool = False, schedule: Schedule | None = None) -> Results:
+        devices: int | None = None, schedule: Schedule | None = None) -> Results:
     """Run every configuration ``replicates`` times for ``generations`` generations of ``steps``
     control steps on ``arena`` with ``task`` (or a lifelong ``schedule``, which then sets the
     generations); runs are ordered configuration-major."""
@@ -131,23 +127,21 @@ def run(configs: AlgoConfig | list[AlgoConfig], arena: str | ArenaSpec = "webots
     runs = [{"algorithm": config.name, "config": c, "replicate": r, "params": config.params}
             for c, config in enumerate(configs) for r in range(replicates)]
     sharding = run_sharding(devices)
-    parts, finals, timings = {}, [], {"compile_s": 0.0, "run_s": 0.0}
+    parts, timings = {}, {"compile_s": 0.0, "run_s": 0.0}
     for members in compile_groups(configs):
         group = [configs[c] for c in members]
         static = run_static(group, spec, steps)
         keys, algo_params = run_inputs([c for c in group for _ in range(replicates)],
                                        list(range(replicates)) * len(group), seed)
-        records, final, t = execute(static, keys, algo_params, schedule, sharding, keep_state=keep_state)
+        records, t = execute(static, keys, algo_params, schedule, sharding)
         timings["compile_s"] += t["compile_s"]
         timings["run_s"] += t["run_s"]
         for i, c in enumerate(members):
             parts[c] = {k: v[i * replicates:(i + 1) * replicates] for k, v in records.items()}
-        if keep_state:
-            finals.append(final)
     merged = {k: np.concatenate([parts[c][k] for c in range(len(configs))]) for k in parts[0]}
     timings.update(runs=len(runs), devices=sharding.mesh.size,
                    control_steps_per_s=len(runs) * generations * steps / max(timings["run_s"], 1e-9))
-    return Results(runs, merged, finals if keep_state else None, timings)
+    return Results(runs, merged, timings)
 
 
 __all__ = ["Results", "configure", "execute", "run"]

@@ -51,9 +51,9 @@ def bench_jax(arena: str, task: str, algo: str, runs: int, generations: int, ste
     keys, params = run_inputs([config] * runs, list(range(runs)), 0)
     sharding = run_sharding()
     start = time.perf_counter()
-    _, _, first = execute(static, keys, params, schedule, sharding)
+    _, first = execute(static, keys, params, schedule, sharding)
     first_s = time.perf_counter() - start
-    _, _, steady = execute(static, keys, params, schedule, sharding)
+    _, steady = execute(static, keys, params, schedule, sharding)
     control_steps = runs * generations * steps
     return {
         "backend": "jax", "workload": _workload(arena, task, config, runs, generations, steps, spec, noise),

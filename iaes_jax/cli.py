@@ -153,37 +153,13 @@ def main(argv: list[str] | None = None) -> int:
     from .arena.spec import SpecError
 
     try:
-        if args.command == "envs":
-            return cmd_envs()
-        if args.command == "show":
-            return cmd_show(args)
-        if args.command == "rollout":
-            return cmd_rollout(args)
-        if args.command == "run":
-            return cmd_run(args)
-        if args.command == "params":
-            return cmd_params(args)
-        if args.command == "sweep":
-            return cmd_sweep(args)
-        if args.command == "rerun":
-            return cmd_rerun(args)
-        if args.command == "compare":
-            return cmd_compare(args)
-        if args.command == "bench":
-            return cmd_bench(args)
-        if args.command == "baseline":
-            return cmd_baseline(args)
-        if args.command == "plot":
-            return cmd_plot(args)
-        if args.command == "replay":
-            return cmd_replay(args)
+        return COMMANDS[args.command](args)
     except (SpecError, ValueError) as exc:  # includes ConfigError, StoreError, AnalysisError
         print(f"iaes {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    return 1
 
 
-def cmd_envs() -> int:
+def cmd_envs(args) -> int:
     from .arena.spec import builtin_arenas, load_arena
 
     for name, path in builtin_arenas().items():
@@ -588,3 +564,8 @@ def cmd_baseline(args) -> int:
                  args.out, args.seed, args.steps, args.population, args.force)
     report_store(args.out)
     return 0
+
+
+COMMANDS = {"envs": cmd_envs, "show": cmd_show, "rollout": cmd_rollout, "run": cmd_run, "params": cmd_params,
+            "sweep": cmd_sweep, "rerun": cmd_rerun, "compare": cmd_compare, "plot": cmd_plot, "replay": cmd_replay,
+            "bench": cmd_bench, "baseline": cmd_baseline}

@@ -18,6 +18,8 @@ from iaes_jax.controller import NetSpec, act  # noqa: E402
 from iaes_jax.rollout import rollout  # noqa: E402
 from iaes_jax.sweep import open_store  # noqa: E402
 
+from .conftest import TINY  # noqa: E402
+
 NET = NetSpec()
 
 
@@ -84,20 +86,8 @@ def test_baseline_store_compares_beside_an_online_store(reference_store, tmp_pat
     assert main(["plot", str(reference_store), str(out), "--out", str(tmp_path / "p.png")]) == 0
 
 
-BASELINE_SWEEP = """
-name = "with-baseline"
-arena = "webots_epuck"
-task = "pt-oa"
-generations = 12
-replicates = 3
-seed = 5
-steps = 5
-
-[[algorithms]]
-name = "iaes"
-algorithm = "iaes"
-
-[[algorithms]]
+# the tiny sweep with an offline-es entry (budget swept) in place of the HoF entry
+BASELINE_SWEEP = TINY[:TINY.index('[[algorithms]]\nname = "hof"')] + """[[algorithms]]
 name = "es"
 algorithm = "offline-es"
 params = { population = 4 }

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..algos import configure, one_plus_one
 from ..algos.common import generation_keys
+from ..arena.placement import random_free_pose
 from ..arena.spec import ArenaSpec, load_arena
 from ..batch import run_static
 from ..controller import NetSpec
@@ -49,8 +50,6 @@ def evaluate(genomes, replicates, seed: int, arena, task: str, generations: int,
     def one(genome, replicate):
         run_key = jax.random.fold_in(root, replicate)
         keys0 = generation_keys(run_key, 0)
-        from ..arena.placement import random_free_pose
-
         first = jax.tree.map(lambda x: x[0], schedule.arena)
         pose = random_free_pose(keys0.start, first, static.arena)
         state = one_plus_one.State(genome, jax.numpy.float32(0), genome, jax.numpy.float32(0), jax.numpy.bool_(False))
@@ -95,7 +94,7 @@ def run_baseline(method: str, arena: str, task: str, generations: int, replicate
                          "params": {"budget": multiplier, "iterations": iterations, "population": population},
                          "capacities": {}})
     fitness = np.concatenate(parts).astype(np.float32)
-    records = _records(fitness)
+    records = records_from_fitness(fitness)
     manifest = {
         "format": st.FORMAT, "fingerprint": fingerprint, "status": "complete", "kind": "baseline",
         "sweep": {"name": f"offline-{method}", "arena": arena, "task": task, "generations": generations,
@@ -116,7 +115,7 @@ def run_baseline(method: str, arena: str, task: str, generations: int, replicate
     return manifest
 
 
-def _records(fitness: np.ndarray) -> dict:
+def records_from_fitness(fitness: np.ndarray) -> dict:
     """Records with the online runs' fields: the fitness measured, the rest zeros (no archive)."""
     r, g = fitness.shape
     out = {}

@@ -145,7 +145,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, chunk_runs: int = 2048, force: b
                                                   spec.steps)
             keys, algo_params = run_inputs([spec.configs[r["config"]] for r in runs],
                                            [r["replicate"] for r in runs], spec.seed)
-            records, _, t = execute(statics[group["id"]], keys, algo_params, schedule, sharding,
+            records, t = execute(statics[group["id"]], keys, algo_params, schedule, sharding,
                                     pad_to=group["chunk_size"])
         meta = {"process": process_id, "devices": session["devices"], **t}
         st.write_chunk(root, chunk["id"], chunk["runs"], records, meta)
@@ -166,7 +166,7 @@ def baseline_records(spec: SweepSpec, runs: list[dict]):
     """Records of offline-baseline runs: train each run's controller, evaluate it online-style."""
     if len(spec.phases) > 1:
         raise ValueError(f"{spec.source}: an offline baseline entry needs a sweep without phases")
-    from ..baselines.run import train_and_evaluate
+    from ..baselines.run import records_from_fitness, train_and_evaluate
 
     start = time.perf_counter()
     fitness = np.zeros((len(runs), spec.generations), np.float32)
@@ -178,9 +178,7 @@ def baseline_records(spec: SweepSpec, runs: list[dict]):
         fitness[rows] = train_and_evaluate(spec.arena.source, spec.task, spec.generations, spec.steps,
                                            params["budget"], params["population"], spec.seed, c,
                                            [runs[i]["replicate"] for i in rows], spec.noise, spec.arena)
-    from ..baselines.run import _records
-
-    return _records(fitness), {"compile_s": 0.0, "run_s": 0.0, "baseline_s": time.perf_counter() - start}
+    return records_from_fitness(fitness), {"compile_s": 0.0, "run_s": 0.0, "baseline_s": time.perf_counter() - start}
 
 
 def _wait_for_manifest(root: Path, fingerprint: str, timeout: float) -> str:
@@ -230,8 +228,6 @@ def finalise(root: Path, manifest: dict, num_processes: int, wait_timeout: float
 
 def rerun(root: str | Path, run_id: int):
     """Re-run one run of a store alone: ``(identical, {field: bool}, run)``."""
-    from ..batch import execute as run_batch
-
     store = st.open_store(root, allow_partial=True)
     manifest = store.manifest
     if not 0 <= run_id < len(manifest["runs"]):
@@ -247,7 +243,7 @@ def rerun(root: str | Path, run_id: int):
     static = run_static([spec.configs[c] for c in manifest["groups"][run["group"]]["configs"]], spec.arena,
                         spec.steps)
     keys, algo_params = run_inputs([config], [run["replicate"]], spec.seed)
-    records, _, _ = run_batch(static, keys, algo_params, spec.schedule())
+    records, _ = execute(static, keys, algo_params, spec.schedule())
     same = {k: bool(np.array_equal(records[k][0], store.records[k][rows[0]])) for k in records}
     return all(same.values()), same, run
 
