@@ -131,24 +131,70 @@ def batch_shapes(configs: list[AlgoConfig], count: int, sharding, seed: int = 0)
                         (keys, params))
 
 
+def _keepable(static: RunStatic) -> bool:
+    """Whether a group's programs may be kept whole in the cache: its family is one of ours (a
+    plugin's code is not part of :func:`~.cache.program_key`)."""
+    return getattr(FAMILIES.get(static.family), "__name__", "").startswith(__name__.split(".")[0] + ".")
+
+
 def traced_programs(static: RunStatic, keys, algo_params, schedule: Schedule, sharding, length: int) -> dict:
-    """A compile group's two programs (its init and its block of ``length`` generations) traced
-    for a batch like ``keys`` ``[N]`` and ``algo_params`` (leaves ``[N, ...]``; arrays or
-    :func:`batch_shapes`, N padded, on ``sharding``): ``{"traced": (init, block), "trace_s": s,
-    "compiled": None}``, jax ``Traced`` stages, once per static config, N, sharding, block length
-    and schedule shapes. The block's ``out_info`` gives the sizes of the memory check
-    (:func:`~.sizes.run_bytes`) and :func:`execute` lowers and compiles the same trace
-    (``"compiled"``), so a program is traced once per process."""
+    """A compile group's two programs (its init and its block of ``length`` generations) for a
+    batch like ``keys`` ``[N]`` and ``algo_params`` (leaves ``[N, ...]``; arrays or
+    :func:`batch_shapes`, N padded, on ``sharding``), once per static config, N, sharding, block
+    length and schedule shapes in a process: ``{"traced": (init, block) or None, "stored": entry or
+    None, "out_info": (carry, records), "key": ..., "trace_s": s, "compiled": None}``.
+
+    When the cache keeps the group whole (:func:`~.cache.stored_programs`), nothing is traced:
+    ``"stored"`` is the entry, which :func:`execute` loads. Else ``"traced"`` holds jax ``Traced``
+    stages, which :func:`execute` lowers, compiles (``"compiled"``) and keeps. ``"out_info"``, the
+    shapes of the block's carry and records, gives the sizes of the memory check
+    (:func:`~.sizes.run_bytes`)."""
+    from .cache import program_key, stored_programs
+
     signature = (static, keys.shape[0], sharding, length, jax.tree.map(lambda x: (x.shape, x.dtype), schedule))
     programs = _PROGRAMS.get(signature)
     if programs is None:
         start = time.perf_counter()
-        init = _init_program(sharding).trace(keys, algo_params, schedule, static)
-        carry = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), init.out_info)
-        block = _block_group.trace(carry, keys, algo_params, schedule, jnp.int32(0), static, length)
-        programs = _PROGRAMS[signature] = {"traced": (init, block), "trace_s": time.perf_counter() - start,
+        key = stored = None
+        if _keepable(static):
+            inputs = jax.tree.map(lambda x: (x.shape, str(x.dtype)), (keys, algo_params, schedule))
+            key = program_key("group", static, inputs, jax.tree.structure((keys, algo_params, schedule)), sharding,
+                              [d.id for d in sharding.mesh.devices.flat], length)
+            stored = stored_programs(key)
+        shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding),
+                              (keys, algo_params))  # not the arrays: the entry outlives this batch
+        trace = partial(_trace_group, static, *shapes, schedule, sharding, length)
+        traced, out_info = (None, stored["out_info"]) if stored is not None else trace()
+        programs = _PROGRAMS[signature] = {"traced": traced, "stored": stored, "out_info": out_info, "key": key,
+                                           "trace": trace, "trace_s": time.perf_counter() - start,
                                            "compiled": None}
     return programs
+
+
+def _trace_group(static: RunStatic, keys, algo_params, schedule: Schedule, sharding, length: int):
+    """``((init, block) traced, the block's out_info)`` of :func:`traced_programs`."""
+    init = _init_program(sharding).trace(keys, algo_params, schedule, static)
+    carry = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), init.out_info)
+    block = _block_group.trace(carry, keys, algo_params, schedule, jnp.int32(0), static, length)
+    return (init, block), block.out_info
+
+
+def _compiled(programs: dict, sharding) -> tuple:
+    """A group's compiled ``(init, block)``: loaded from the cache's entry, else compiled from the
+    traces (tracing them first if a stored entry could not be loaded) and kept in the cache."""
+    from .cache import compile_counts, load_programs, save_programs
+
+    if programs["stored"] is not None:
+        loaded = load_programs(programs["stored"], sharding.mesh.devices.flat)
+        programs["stored"] = None  # loaded once, or not loadable
+        if loaded is not None:
+            return loaded
+        programs["traced"] = programs["trace"]()[0]
+    hits = compile_counts()["hits"]
+    compiled = tuple(p.lower().compile() for p in programs["traced"])
+    if programs["key"] is not None and compile_counts()["hits"] == hits:  # compiled here, not loaded by jax
+        save_programs(programs["key"], compiled, programs["out_info"])
+    return compiled
 
 
 def compile_groups(configs: list[AlgoConfig]) -> list[list[int]]:
@@ -221,8 +267,8 @@ def execute(static: RunStatic, keys, algo_params, schedule: Schedule, sharding=N
     programs = traced_programs(static, keys, algo_params, schedule, sharding, length)
     compile_s = 0.0
     if programs["compiled"] is None:  # one compile per group, chunk size and block length, however many chunks
-        compile_s = programs["trace_s"]  # traced now or for the memory check
-        programs["compiled"] = tuple(p.lower().compile() for p in programs["traced"])
+        compile_s = programs["trace_s"]  # traced (or looked up) now or for the memory check
+        programs["compiled"] = _compiled(programs, sharding)
     init, block_program = programs["compiled"]
     compile_s += time.perf_counter() - start
     if on_block is not None:
@@ -295,7 +341,7 @@ def run(configs: AlgoConfig | list[AlgoConfig], arena: str | ArenaSpec = "webots
         keys, algo_params = batch_shapes(group, padded_size(count, sharding.mesh.size), sharding, seed)
         programs = traced_programs(run_static(group, spec, steps), keys, algo_params, schedule, sharding,
                                    block_length(generations))  # execute compiles these same traces
-        state, records = run_bytes(programs["traced"][1], generations)
+        state, records = run_bytes(programs["out_info"], generations)
         all_records += records * count
         group_state = max(group_state, 2 * state * count)
     check_fits(all_records + group_state, f"run: {len(runs)} runs x {generations} generations",

@@ -192,6 +192,7 @@ def bench_parts(arena: str, task: str, algo: str, runs: int, generations: int, s
     import jax
 
     from . import batch
+    from .cache import patched_code
     from .algos import configure
     from .arena.spec import load_arena
     from .devices import run_sharding
@@ -209,7 +210,7 @@ def bench_parts(arena: str, task: str, algo: str, runs: int, generations: int, s
         saved = dict(batch._PROGRAMS)
         batch._PROGRAMS.clear()
         jax.clear_caches()  # else jit would reuse the trace of another variant (same function, same shapes)
-        with _stubbed(name):
+        with _stubbed(name), patched_code():
             compile_s[name] = batch.execute(static, keys, params, schedule, sharding)[2]["compile_s"]
         programs[name] = dict(batch._PROGRAMS)
         batch._PROGRAMS.clear()

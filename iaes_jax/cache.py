@@ -9,10 +9,21 @@ through jax's own options (``jax_compilation_cache_dir``, every program cached
 whatever its compile time or size); a cached program is the same executable, so
 records are the same bits with and without the cache.
 
-The directory holds ``xla/`` (jax's entries, one file ``<key>-cache`` per program) and
+The directory holds ``xla/`` (jax's entries, one file ``<key>-cache`` per program),
+``programs/`` (a compile group's two programs kept whole, see below) and
 ``calibration.json`` (the dry run's throughput per device kind and count and versions,
 see :func:`calibration` and :func:`save_calibration`). ``iaes cache info`` and
-``iaes cache clear`` show and remove both, and nothing else there.
+``iaes cache clear`` show and remove them, and nothing else there.
+
+**Whole programs.** jax's cache still traces and lowers a program in every process
+(seconds for a sweep) before it can look it up. So the init and block programs of a
+compile group are also kept serialised, compiled, under a key made of everything that
+fixes them without tracing (:func:`program_key`): the source of every ``iaes_jax``
+module, the jax and jaxlib versions, jax's configuration, ``XLA_FLAGS``, the devices,
+and the group's static configuration, input shapes, sharding and block length. Only the
+built-in algorithm families are kept (a plugin's code is not in the key); code that
+patches ``iaes_jax`` at run time must turn the cache off. An entry is written
+atomically; one that cannot be read is ignored (and compiled again).
 
 Several processes may share the directory. jax (0.10) writes an entry without a lock
 and not atomically (``Path.write_bytes``; only with ``jax_compilation_cache_max_size``
@@ -29,6 +40,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import IaesError
@@ -36,7 +48,9 @@ from .errors import IaesError
 DIR_ENV = "IAES_CACHE_DIR"
 OFF_ENV = "IAES_NO_CACHE"
 XLA = "xla"  # jax's entries, under the cache directory
+PROGRAMS = "programs"  # whole compiled programs (:func:`save_programs`), under the cache directory
 CALIBRATION = "calibration.json"
+PROGRAM_FORMAT = 1  # of a programs/ entry; part of its key
 _ENTRY_SUFFIXES = ("-cache", "-atime")  # jax's lru_cache file names: <key>-cache, <key>-atime
 
 
@@ -58,10 +72,40 @@ def cache_enabled() -> bool:
     return os.environ.get(OFF_ENV, "").strip() in ("", "0")
 
 
+KEPT_SOURCES = 3  # source versions whose jax entries are kept (the current one and the newest others)
+
+
+def jax_cache_dir() -> Path:
+    """Where jax keeps its entries: ``xla/<source>`` under :func:`cache_dir`, ``<source>`` the first
+    16 digits of :func:`source_digest`. One folder per version of the package's source, so that a
+    compile group's programs reach jax's cache only compiled here and now (a program jax loaded
+    from its cache cannot be serialised again whole, see :func:`save_programs`)."""
+    return cache_dir() / XLA / source_digest()[:16]
+
+
+def _prune_sources() -> None:
+    """Remove the jax entries and whole programs of all but the :data:`KEPT_SOURCES` newest source
+    versions (and the jax entries of the flat ``xla/`` layout of iaes-jax 0.2.0)."""
+    import shutil
+
+    for root in (cache_dir() / XLA, cache_dir() / PROGRAMS):
+        current = root / source_digest()[:16]
+        try:
+            others = [p for p in root.iterdir() if p != current]
+            folders = sorted((p for p in others if p.is_dir()), key=lambda p: p.stat().st_mtime, reverse=True)
+            for path in folders[KEPT_SOURCES - 1:]:
+                shutil.rmtree(path, ignore_errors=True)
+            for path in others:
+                if path.is_file() and path.name.endswith(_ENTRY_SUFFIXES + (".pkl",)):
+                    path.unlink(missing_ok=True)
+        except OSError:  # no cache yet, or another process pruning it: nothing to do
+            pass
+
+
 def _jax_options(enabled: bool) -> dict:
     options: dict = {"jax_enable_compilation_cache": enabled}
     if enabled:
-        options.update(jax_compilation_cache_dir=str(cache_dir() / XLA),
+        options.update(jax_compilation_cache_dir=str(jax_cache_dir()),
                        jax_persistent_cache_min_compile_time_secs=0.0,  # every program, however quick
                        jax_persistent_cache_min_entry_size_bytes=-1)  # however small
     return options
@@ -75,7 +119,10 @@ def use_cache(enabled: bool | None = None) -> None:
     compiled yet (jax opens the cache at its first compile)."""
     if enabled is False:
         os.environ[OFF_ENV] = "1"
-    options = _jax_options(cache_enabled() if enabled is None else enabled)
+    enabled = cache_enabled() if enabled is None else enabled
+    if enabled:
+        _prune_sources()
+    options = _jax_options(enabled)
     if "jax" in sys.modules:
         import jax
 
@@ -112,6 +159,122 @@ def compile_counts() -> dict[str, int]:
         jax.monitoring.register_event_listener(_count)
         _listening = True
     return dict(_COUNTS)
+
+
+def _count_loaded(programs: int) -> None:
+    _COUNTS["requests"] += programs
+    _COUNTS["hits"] += programs
+
+
+# ----------------------------------------------------------------------------
+# whole programs
+
+
+_SOURCE: list[str] = []  # the package's source digest, once per process
+_PATCHED: list[bool] = []  # non-empty inside :func:`patched_code`
+
+
+@contextmanager
+def patched_code():
+    """A block in which code traced may differ from the package's source (``iaes bench --profile``
+    stubs parts out): no whole program is looked up or kept there."""
+    _PATCHED.append(True)
+    try:
+        yield
+    finally:
+        _PATCHED.pop()
+
+
+def source_digest() -> str:
+    """sha256 of every ``.py`` file of the ``iaes_jax`` package (relative path and contents)."""
+    if not _SOURCE:
+        import hashlib
+
+        root = Path(__file__).resolve().parent
+        digest = hashlib.sha256()
+        for path in sorted(root.rglob("*.py")):
+            digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+        _SOURCE.append(digest.hexdigest())
+    return _SOURCE[0]
+
+
+def program_key(*parts) -> str:
+    """The key of a programs/ entry: sha256 of ``parts`` (their ``repr``: the static configuration,
+    shapes, sharding, ...) with :data:`PROGRAM_FORMAT`, :func:`source_digest`, the jax and jaxlib
+    versions, jax's configuration (but its cache options), ``XLA_FLAGS`` and the backend."""
+    import hashlib
+
+    import jax
+    import jaxlib
+
+    config = sorted((k, repr(v)) for k, v in jax.config.values.items() if "cache" not in k)
+    backend = jax.devices()[0].client
+    text = repr((PROGRAM_FORMAT, source_digest(), jax.__version__, jaxlib.__version__, config,
+                 os.environ.get("XLA_FLAGS", ""), backend.platform, backend.platform_version, parts))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _program_path(key: str) -> Path:
+    return cache_dir() / PROGRAMS / source_digest()[:16] / f"{key}.pkl"
+
+
+def stored_programs(key: str) -> dict | None:
+    """The programs/ entry ``key`` as written by :func:`save_programs` (``{"out_info": ...,
+    "programs": [...]}``, not loaded yet), or None: the cache is off, there is no such entry,
+    or it cannot be read (then it is as if there were none)."""
+    import pickle
+
+    if not cache_enabled() or _PATCHED:
+        return None
+    try:
+        entry = pickle.loads(_program_path(key).read_bytes())
+    except Exception:  # missing, torn or from another format: compile instead
+        return None
+    return entry if isinstance(entry, dict) and entry.get("key") == key else None
+
+
+def load_programs(entry: dict, devices) -> tuple | None:
+    """The compiled programs of a :func:`stored_programs` entry, loaded on ``devices`` (those of
+    the sharding they were compiled for), counted as compile-cache hits; None if they cannot be."""
+    from jax.experimental import serialize_executable
+
+    devices = list(devices)
+    try:
+        loaded = tuple(serialize_executable.deserialize_and_load(*program, execution_devices=devices)
+                       for program in entry["programs"])
+    except Exception:  # e.g. an entry of another jaxlib build that slipped through: compile instead
+        return None
+    _count_loaded(len(loaded))
+    return loaded
+
+
+def save_programs(key: str, compiled, out_info) -> None:
+    """Keep ``compiled`` (jax ``Compiled`` programs, compiled in this process: one that jax loaded
+    from its cache serialises without its kernels) under ``key``, with ``out_info`` (a pytree of
+    ``jax.ShapeDtypeStruct``, kept without shardings); atomically, nothing when the cache is off or
+    a program cannot be serialised."""
+    import pickle
+
+    import jax
+    from jax.experimental import serialize_executable
+
+    if not cache_enabled() or _PATCHED:
+        return
+    try:
+        programs = [serialize_executable.serialize(c) for c in compiled]
+    except (ValueError, NotImplementedError):
+        return
+    shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), out_info)
+    path = _program_path(key)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        temporary.write_bytes(pickle.dumps({"key": key, "out_info": shapes, "programs": programs}))
+        os.replace(temporary, path)
+    except OSError as exc:
+        temporary.unlink(missing_ok=True)
+        raise CacheError(f"{path}: cannot be written ({exc.strerror}); set {DIR_ENV} to a writable "
+                         f"directory or {OFF_ENV}=1") from None
 
 
 # ----------------------------------------------------------------------------
@@ -162,23 +325,26 @@ def save_calibration(key: str, entry: dict) -> None:
 
 def _ours(root: Path) -> list[Path]:
     """The files of the cache under ``root``: jax's entries (and the folders jax keeps under
-    ``xla/``) and the calibration file; nothing else a shared directory may hold."""
+    ``xla/``), the whole programs and the calibration file; nothing else a shared directory may hold."""
     files = [p for p in (root / XLA).rglob("*") if p.is_file()] if (root / XLA).is_dir() else []
+    files += [p for p in (root / PROGRAMS).rglob("*.pkl") if p.is_file()] if (root / PROGRAMS).is_dir() else []
     return files + [p for p in (root / CALIBRATION,) if p.is_file()]
 
 
 def cache_info() -> dict:
-    """``directory``, ``enabled``, ``entries`` (compiled programs), ``bytes`` (every file of the
-    cache) and ``calibrations`` (measured throughputs kept)."""
+    """``directory``, ``enabled``, ``entries`` (jax's compiled programs), ``whole_programs``
+    (programs/ entries: a compile group's programs each), ``bytes`` (every file of the cache) and
+    ``calibrations`` (measured throughputs kept)."""
     root = cache_dir()
     files = _ours(root)
-    entries = sum(1 for p in files if p.parent == root / XLA and p.name.endswith(_ENTRY_SUFFIXES[0]))
+    entries = sum(1 for p in files if root / XLA in p.parents and p.name.endswith(_ENTRY_SUFFIXES[0]))
     try:
         stored = json.loads((root / CALIBRATION).read_text()) if (root / CALIBRATION).is_file() else {}
         calibrations = len(stored) if isinstance(stored, dict) else 0
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         calibrations = 0
-    return {"directory": str(root), "enabled": cache_enabled(), "entries": entries,
+    whole = sum(1 for p in files if root / PROGRAMS in p.parents)
+    return {"directory": str(root), "enabled": cache_enabled(), "entries": entries, "whole_programs": whole,
             "bytes": sum(p.stat().st_size for p in files), "calibrations": calibrations}
 
 
@@ -189,8 +355,9 @@ def clear_cache() -> dict:
     removed = cache_info()
     root = cache_dir()
     try:
-        if (root / XLA).is_dir():
-            shutil.rmtree(root / XLA)
+        for folder in (root / XLA, root / PROGRAMS):
+            if folder.is_dir():
+                shutil.rmtree(folder)
         (root / CALIBRATION).unlink(missing_ok=True)
     except OSError as exc:
         raise CacheError(f"{root}: cannot remove the cache ({exc.strerror})") from None

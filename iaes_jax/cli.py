@@ -711,13 +711,15 @@ def cmd_cache(args) -> int:
 
     if args.action == "clear":
         removed = clear_cache()
-        print(f"removed {removed['entries']} compiled program(s) and {removed['calibrations']} measured "
-              f"throughput(s), {removed['bytes'] / 2**20:.1f} MiB, from {removed['directory']}")
+        print(f"removed {removed['entries']} compiled program(s), {removed['whole_programs']} compile group(s) "
+              f"kept whole and {removed['calibrations']} measured throughput(s), {removed['bytes'] / 2**20:.1f} MiB, "
+              f"from {removed['directory']}")
         return 0
     info = cache_info()
     print(f"directory: {info['directory']}")
     print("on" if info["enabled"] else f"off (${OFF_ENV} is set)")
-    print(f"{info['entries']} compiled program(s), {info['bytes'] / 2**20:.1f} MiB; "
+    print(f"{info['entries']} compiled program(s), {info['whole_programs']} compile group(s) kept whole "
+          f"(loaded without tracing), {info['bytes'] / 2**20:.1f} MiB; "
           f"{info['calibrations']} measured throughput(s) for `iaes sweep --dry-run`")
     return 0
 

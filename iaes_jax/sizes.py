@@ -1,7 +1,7 @@
 """How many bytes runs take, and whether that fits this machine, before anything is allocated.
 
-Sizes come from the shapes of the traced block program of the runs themselves
-(``batch.traced_programs``: the same trace is then compiled and run), with no arithmetic
+Sizes come from the shapes of the block program of the runs themselves
+(``batch.traced_programs``: the program then compiled, or loaded, and run), with no arithmetic
 copied from the state and record definitions, so a new record field or archive array is
 counted without anyone updating a constant.
 """
@@ -14,17 +14,17 @@ from .errors import UsageError
 JAX_OVERHEAD = 400 * 2**20  # bytes: jax, XLA and the compiled programs, roughly
 
 
-def run_bytes(block_program, generations: int) -> tuple[int, int]:
+def run_bytes(out_info, generations: int) -> tuple[int, int]:
     """``(state, records)``: bytes of one run's carry (pose and algorithm state) and of its
-    records over ``generations`` generations, from ``block_program``, a traced (or lowered) block
-    of a batch of N runs (``batch.traced_programs``), whose ``out_info`` is the carry (leaves
-    ``[N, ...]``) and the block's records (leaves ``[N, length, ...]``)."""
+    records over ``generations`` generations, from ``out_info``, the output shapes of a block
+    program of a batch of N runs (``batch.traced_programs``): the carry (leaves ``[N, ...]``) and
+    the block's records (leaves ``[N, length, ...]``)."""
     import math
 
     import jax
     import jax.numpy as jnp
 
-    carry, records = block_program.out_info
+    carry, records = out_info
     nbytes = lambda tree, per_run, times: sum(  # noqa: E731
         int(jnp.dtype(x.dtype).itemsize) * max(1, times * math.prod(x.shape[per_run:])) for x in jax.tree.leaves(tree))
     return nbytes(carry, 1, 1), nbytes(records, 2, generations)

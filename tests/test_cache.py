@@ -36,8 +36,9 @@ def test_use_cache_sets_jax_options_before_and_after_jax_starts(monkeypatch, tmp
     import jax
 
     monkeypatch.setenv(cache.DIR_ENV, str(tmp_path))
+    source = cache.source_digest()[:16]
     assert cache._jax_options(True) == {"jax_enable_compilation_cache": True,
-                                        "jax_compilation_cache_dir": str(tmp_path / "xla"),
+                                        "jax_compilation_cache_dir": str(tmp_path / "xla" / source),
                                         "jax_persistent_cache_min_compile_time_secs": 0.0,
                                         "jax_persistent_cache_min_entry_size_bytes": -1}
     assert jax.config.jax_enable_compilation_cache is True  # set by importing iaes_jax (conftest)
@@ -48,13 +49,15 @@ def test_use_cache_sets_jax_options_before_and_after_jax_starts(monkeypatch, tmp
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                           env={**os.environ, cache.DIR_ENV: str(tmp_path)})
     assert done.returncode == 0, done.stderr
-    assert done.stdout.split() == ["false", "1", str(tmp_path / "xla")]
+    assert done.stdout.split() == ["false", "1", str(tmp_path / "xla" / source)]
 
 
 def _fill(root):
-    (root / "xla").mkdir(parents=True)
-    (root / "xla" / "jit_f-abc-cache").write_bytes(b"x" * 1000)
-    (root / "xla" / "jit_g-def-cache").write_bytes(b"y" * 48)
+    (root / "xla" / "0123456789abcdef").mkdir(parents=True)
+    (root / "xla" / "0123456789abcdef" / "jit_f-abc-cache").write_bytes(b"x" * 1000)
+    (root / "xla" / "jit_g-def-cache").write_bytes(b"y" * 48)  # the flat layout of 0.2.0
+    (root / "programs" / "0123456789abcdef").mkdir(parents=True)
+    (root / "programs" / "0123456789abcdef" / "f00d.pkl").write_bytes(b"z" * 10)
     (root / "notes.txt").write_text("not ours")
     cache.save_calibration("cpu x2", {"control_steps_per_s_per_device": 1e6})
 
@@ -65,10 +68,11 @@ def test_cache_info_and_clear_remove_only_the_caches_files(monkeypatch, tmp_path
     assert main(["cache", "info"]) == 0
     out = capsys.readouterr().out
     assert f"directory: {tmp_path}" in out and "\non\n" in out
-    assert "2 compiled program(s)" in out and "1 measured throughput(s)" in out
+    assert "2 compiled program(s), 1 compile group(s) kept whole" in out and "1 measured throughput(s)" in out
     assert main(["cache", "clear"]) == 0
     out = capsys.readouterr().out
-    assert re.search(rf"removed 2 compiled program\(s\) and 1 measured throughput\(s\), 0.0 MiB, from {tmp_path}", out)
+    assert re.search(rf"removed 2 compiled program\(s\), 1 compile group\(s\) kept whole and 1 measured "
+                     rf"throughput\(s\), 0.0 MiB, from {tmp_path}", out)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
     monkeypatch.setenv(cache.OFF_ENV, "1")
     assert main(["cache", "info"]) == 0
@@ -134,13 +138,19 @@ def test_records_are_the_same_bits_compiled_or_loaded_from_the_cache(tmp_path):
     first = _sweep(tmp_path, tmp_path / "first")
     assert first.returncode == 0, first.stderr
     n = int(re.search(r"0 of (\d+) programs from the compile cache", first.stdout).group(1))
-    second = _sweep(tmp_path, tmp_path / "second")
+    kept = sorted((tmp_path / "cache" / "programs").rglob("*.pkl"))
+    assert len(kept) == 1  # TINY is one compile group: its init and block programs, kept whole
+    second = _sweep(tmp_path, tmp_path / "second")  # loads them: nothing traced
     assert second.returncode == 0, second.stderr
     assert f"{n} of {n} programs from the compile cache" in second.stdout
+    kept[0].write_bytes(kept[0].read_bytes()[:1000])  # a torn entry: traced and loaded from jax's entries
+    torn = _sweep(tmp_path, tmp_path / "torn")
+    assert torn.returncode == 0, torn.stderr
+    assert f"{n} of {n} programs from the compile cache" in torn.stdout
     off = _sweep(tmp_path, tmp_path / "off", "--no-cache")
     assert off.returncode == 0, off.stderr
     assert "compile cache off" in off.stdout
-    stores = [open_store(tmp_path / name) for name in ("first", "second", "off")]
+    stores = [open_store(tmp_path / name) for name in ("first", "second", "torn", "off")]
     for store in stores[1:]:
         assert store.records.keys() == stores[0].records.keys()
         for key, value in stores[0].records.items():
@@ -158,3 +168,48 @@ def test_no_cache_is_a_flag_of_every_command_that_computes():
                  ["baseline", "--out", "d"], ["bench"]):
         assert parser.parse_args(argv + ["--no-cache"]).no_cache is True
         assert parser.parse_args(argv).no_cache is False
+
+
+def test_whole_programs_are_kept_for_our_families_only_and_never_for_patched_code(monkeypatch, tmp_path):
+    import types
+
+    from iaes_jax import batch
+    from iaes_jax.algos import FAMILIES, configure
+    from iaes_jax.arena.spec import load_arena
+
+    monkeypatch.setenv(cache.DIR_ENV, str(tmp_path))
+    static = batch.run_static([configure("iaes", {})], load_arena("webots_epuck"), 5)
+    assert batch._keepable(static)
+    monkeypatch.setitem(FAMILIES, "plugin", types.ModuleType("my_plugin"))
+    assert not batch._keepable(type(static)("plugin", static.algo, static.evaluation))
+    key = cache.program_key("test", 1)
+    assert key != cache.program_key("test", 2) and len(key) == 64
+    path = cache._program_path(key)
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"not a pickle")
+    assert cache.stored_programs(key) is None  # unreadable: as if there were none
+    import pickle
+
+    path.write_bytes(pickle.dumps({"key": key, "out_info": None, "programs": []}))
+    assert cache.stored_programs(key)["key"] == key
+    assert cache.stored_programs(cache.program_key("test", 2)) is None
+    with cache.patched_code():  # e.g. `iaes bench --profile`: nothing looked up, nothing kept
+        assert cache.stored_programs(key) is None
+        cache.save_programs(cache.program_key("test", 3), [], None)
+    assert not cache._program_path(cache.program_key("test", 3)).exists()
+
+
+def test_entries_of_old_source_versions_are_pruned(monkeypatch, tmp_path):
+    monkeypatch.setenv(cache.DIR_ENV, str(tmp_path))
+    current = cache.source_digest()[:16]
+    for root in ("xla", "programs"):
+        for age, name in enumerate(["old3", "old2", "old1", current]):
+            (tmp_path / root / name).mkdir(parents=True)
+            (tmp_path / root / name / "entry-cache").write_bytes(b"x")
+            os.utime(tmp_path / root / name, (1000 + age, 1000 + age))
+    (tmp_path / "xla" / "jit_f-abc-cache").write_bytes(b"flat layout")
+    (tmp_path / "xla" / "notes.txt").write_text("not ours")
+    cache._prune_sources()
+    for root in ("xla", "programs"):
+        kept = sorted(p.name for p in (tmp_path / root).iterdir())
+        assert kept == sorted([current, "old1", "old2"] + (["notes.txt"] if root == "xla" else []))

@@ -377,7 +377,7 @@ def group_bytes(spec: SweepSpec, group: dict) -> tuple[int, int]:
     keys, params = batch_shapes(configs, size, sharding, spec.seed)
     programs = traced_programs(run_static(configs, spec.arena, spec.steps), keys, params, schedule, sharding,
                                block_length(generations))
-    return run_bytes(programs["traced"][1], generations)
+    return run_bytes(programs["out_info"], generations)
 
 
 def memory_needed(spec: SweepSpec, manifest: dict) -> tuple[int, dict]:
