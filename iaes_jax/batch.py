@@ -133,8 +133,10 @@ def batch_shapes(configs: list[AlgoConfig], count: int, sharding, seed: int = 0)
 
 def _keepable(static: RunStatic) -> bool:
     """Whether a group's programs may be kept whole in the cache: its family is one of ours (a
-    plugin's code is not part of :func:`~.cache.program_key`)."""
-    return getattr(FAMILIES.get(static.family), "__name__", "").startswith(__name__.split(".")[0] + ".")
+    plugin's code is not part of :func:`~.cache.program_key`) and this is a single-process run
+    (a program of several processes spans devices that this one cannot load it on)."""
+    ours = getattr(FAMILIES.get(static.family), "__name__", "").startswith(__name__.split(".")[0] + ".")
+    return ours and jax.process_count() == 1
 
 
 def traced_programs(static: RunStatic, keys, algo_params, schedule: Schedule, sharding, length: int) -> dict:
