@@ -64,13 +64,19 @@ def bench_jax(arena: str, task: str, algo: str, runs: int, generations: int, ste
         start = time.perf_counter()
         first = execute(static, keys, params, schedule, sharding, on_block=bar.on_block(runs))[2]  # timings only
         first_s = time.perf_counter() - start
+        cpu = time.process_time()
         _, _, steady = execute(static, keys, params, schedule, sharding, on_block=bar.on_block(runs))
+        cpu_s = time.process_time() - cpu
     control_steps = runs * generations * steps
     return {
         "backend": "jax", "workload": _workload(arena, task, config, runs, generations, steps, spec, noise),
         "devices": sharding.mesh.size, "device_kind": jax.devices()[0].device_kind,
         **_rates(control_steps, steady["run_s"], spec.substeps, spec.control_period),
         "compile_s": first["compile_s"], "first_call_s": first_s, "steady_s": steady["run_s"],
+        # CPU seconds of this process during the steady run, and the cores they kept busy on average:
+        # XLA runs independent kernels of one device's program on several threads, so one device
+        # may use more than one core
+        "steady_cpu_s": cpu_s, "cores_busy": cpu_s / steady["run_s"],
         "peak_rss_mib": _peak_rss_mib(), "versions": _versions(),
     }
 
