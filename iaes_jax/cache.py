@@ -19,8 +19,9 @@ see :func:`calibration` and :func:`save_calibration`). ``iaes cache info`` and
 (seconds for a sweep) before it can look it up. So the init and block programs of a
 compile group are also kept serialised, compiled, under a key made of everything that
 fixes them without tracing (:func:`program_key`): the source of every ``iaes_jax``
-module, the jax and jaxlib versions, jax's configuration, ``XLA_FLAGS``, the devices,
-and the group's static configuration, input shapes, sharding and block length. Only the
+module, the jax, jaxlib and numpy versions, jax's configuration, ``XLA_FLAGS``, the
+host's CPU, the devices, and the group's static configuration, input shapes, sharding
+and block length. Only the
 built-in algorithm families are kept (a plugin's code is not in the key); code that
 patches ``iaes_jax`` at run time must turn the cache off. An entry is written
 atomically; one that cannot be read is ignored (and compiled again).
@@ -198,19 +199,35 @@ def source_digest() -> str:
     return _SOURCE[0]
 
 
+def _host() -> str:
+    """What the compiled code depends on of this machine: its architecture and, on Linux, the
+    instruction-set flags of its CPU (XLA compiles for the host's CPU)."""
+    import platform
+
+    flags = ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            flags = next((line for line in fh if line.startswith(("flags", "Features"))), "")
+    except OSError:
+        pass
+    return f"{platform.machine()} {platform.processor()} {flags.strip()}"
+
+
 def program_key(*parts) -> str:
     """The key of a programs/ entry: sha256 of ``parts`` (their ``repr``: the static configuration,
-    shapes, sharding, ...) with :data:`PROGRAM_FORMAT`, :func:`source_digest`, the jax and jaxlib
-    versions, jax's configuration (but its cache options), ``XLA_FLAGS`` and the backend."""
+    shapes, sharding, ...) with :data:`PROGRAM_FORMAT`, :func:`source_digest`, the jax, jaxlib and
+    numpy versions, jax's configuration (but its cache options), ``XLA_FLAGS``, the backend and
+    the host's CPU (:func:`_host`)."""
     import hashlib
 
     import jax
     import jaxlib
+    import numpy
 
     config = sorted((k, repr(v)) for k, v in jax.config.values.items() if "cache" not in k)
     backend = jax.devices()[0].client
-    text = repr((PROGRAM_FORMAT, source_digest(), jax.__version__, jaxlib.__version__, config,
-                 os.environ.get("XLA_FLAGS", ""), backend.platform, backend.platform_version, parts))
+    text = repr((PROGRAM_FORMAT, source_digest(), jax.__version__, jaxlib.__version__, numpy.__version__, config,
+                 os.environ.get("XLA_FLAGS", ""), backend.platform, backend.platform_version, _host(), parts))
     return hashlib.sha256(text.encode()).hexdigest()
 
 
