@@ -672,7 +672,8 @@ def test_record_and_state_sizes_come_from_the_run_itself():
 
 
 def test_the_memory_check_traces_the_programs_the_sweep_compiles(tmp_path, monkeypatch):
-    """Issue 11: a program is traced once per process; the memory check's trace is the one compiled."""
+    """Issue 11: a program is traced (or found whole in the compile cache) once per process; the
+    memory check's trace (or entry) is the one compiled (or loaded)."""
     from iaes_jax import batch
     from iaes_jax.sweep.runner import build_manifest, memory_needed
 
@@ -681,6 +682,7 @@ def test_the_memory_check_traces_the_programs_the_sweep_compiles(tmp_path, monke
     memory_needed(spec, build_manifest(spec, 4))
     traced = {signature: programs["traced"] for signature, programs in batch._PROGRAMS.items()}
     assert traced and all(programs["compiled"] is None for programs in batch._PROGRAMS.values())
+    assert all((programs["traced"] is None) != (programs["stored"] is None) for programs in batch._PROGRAMS.values())
     run_sweep(spec, tmp_path / "s", chunk_runs=4, progress=False)
     assert {signature: programs["traced"] for signature, programs in batch._PROGRAMS.items()} == traced
     assert all(programs["compiled"] is not None for programs in batch._PROGRAMS.values())
