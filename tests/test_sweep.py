@@ -132,6 +132,17 @@ def test_dry_run(tmp_path, capsys, measured_rate):
     assert "warning" not in dry_run_report(spec, 4, 1)  # epsilon acts
 
 
+def test_the_dry_run_counts_groups_kept_whole_as_loaded_not_compiled(tmp_path, monkeypatch, measured_rate):
+    from iaes_jax.sweep import runner
+
+    spec = load_sweep(write(tmp_path, tiny()))
+    real = runner._group_programs
+    monkeypatch.setattr(runner, "_group_programs", lambda spec, group: {**real(spec, group), "stored": None})
+    assert "including ~8 s compile per group;" in dry_run_report(spec, 4, 1)
+    monkeypatch.setattr(runner, "_group_programs", lambda spec, group: {**real(spec, group), "stored": {}})
+    assert "including ~0.5 s per group kept whole in the compile cache (1 of 1);" in dry_run_report(spec, 4, 1)
+
+
 def test_sweep_files_take_the_switches(tmp_path):
     text = tiny(**{"params = { hof_size = 4 }": 'params = { hof_size = 4, reselect = "window_mean", '
                                                  'degrade_min_window = 3, promoted_concentration = "parent" }'})

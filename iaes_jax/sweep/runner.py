@@ -359,25 +359,32 @@ def rerun(root: str | Path, run_id: int):
 
 
 _COMPILE_S_PER_GROUP = 8.0  # the dry run's estimate: seconds to compile a group's programs (no cache)
+_LOAD_S_PER_GROUP = 0.5  # ... and to load them when the compile cache keeps them whole (0.25-0.45 s measured)
 # one ES training program (brax env) and one evaluation per budget; with 5e5 control steps/s this
 # put sweeps/pt_oa_vs_offline.toml at about 1:55, where it took 116 s on 2 cores (issue 13)
 _COMPILE_S_PER_BASELINE = 5.0
 
 
-def group_bytes(spec: SweepSpec, group: dict) -> tuple[int, int]:
-    """``(state, records)`` bytes of one run of a compile group (:func:`~..sizes.run_bytes`), from
-    its programs traced for a chunk on the local devices (:func:`~..batch.traced_programs`, which
-    the sweep then compiles); an offline baseline keeps no state and records its fitness only."""
-    if group["family"] == "offline_es":
-        return 0, 4 * spec.generations
+def _group_programs(spec: SweepSpec, group: dict) -> dict:
+    """An online compile group's programs for a chunk on the local devices
+    (:func:`~..batch.traced_programs`: traced, or found whole in the compile cache), which the
+    sweep then compiles or loads."""
     configs = [spec.configs[c] for c in group["configs"]]
     schedule, sharding = spec.schedule(), run_sharding()
     generations = int(schedule.phase_of.shape[0])
     size = padded_size(group["chunk_size"], sharding.mesh.size, group["chunk_size"])  # as execute pads a chunk
     keys, params = batch_shapes(configs, size, sharding, spec.seed)
-    programs = traced_programs(run_static(configs, spec.arena, spec.steps), keys, params, schedule, sharding,
-                               block_length(generations))
-    return run_bytes(programs["out_info"], generations)
+    return traced_programs(run_static(configs, spec.arena, spec.steps), keys, params, schedule, sharding,
+                           block_length(generations))
+
+
+def group_bytes(spec: SweepSpec, group: dict) -> tuple[int, int]:
+    """``(state, records)`` bytes of one run of a compile group (:func:`~..sizes.run_bytes`), from
+    its programs (:func:`_group_programs`); an offline baseline keeps no state and records its
+    fitness only."""
+    if group["family"] == "offline_es":
+        return 0, 4 * spec.generations
+    return run_bytes(_group_programs(spec, group)["out_info"], spec.schedule().phase_of.shape[0])
 
 
 def memory_needed(spec: SweepSpec, manifest: dict) -> tuple[int, dict]:
@@ -431,12 +438,17 @@ def dry_run_report(spec: SweepSpec, chunk_runs: int, devices: int, rate: Through
                      f"{records / 1024:.1f} KiB of records")
     online = [r for r in runs if r["family"] != "offline_es"]
     steps = len(online) * spec.generations * spec.steps
-    online_groups = sum(1 for g in groups if g["family"] != "offline_es")
-    seconds = steps / (rate.steps_per_s_per_device * devices) + _COMPILE_S_PER_GROUP * online_groups
+    online_groups = [g for g in groups if g["family"] != "offline_es"]
+    kept = sum(1 for g in online_groups if _group_programs(spec, g)["stored"] is not None)
+    compile_s = _COMPILE_S_PER_GROUP * (len(online_groups) - kept) + _LOAD_S_PER_GROUP * kept
+    compiling = (f"~{_COMPILE_S_PER_GROUP:.0f} s compile per group" if not kept else
+                 f"~{_LOAD_S_PER_GROUP} s per group kept whole in the compile cache ({kept} of {len(online_groups)})"
+                 + (f" and ~{_COMPILE_S_PER_GROUP:.0f} s compile per other group" if kept < len(online_groups) else ""))
+    seconds = steps / (rate.steps_per_s_per_device * devices) + compile_s
     have = available_bytes()
     lines.append(f"throughput: {rate.steps_per_s_per_device:.3g} lifelong control steps/s per device, {rate.source}")
     lines.append(f"estimate (rough): {steps:.3g} control steps, about {_clock(seconds)} on {devices} device(s) "
-                 f"including ~{_COMPILE_S_PER_GROUP:.0f} s compile per group; peak memory about "
+                 f"including {compiling}; peak memory about "
                  f"{(peak + JAX_OVERHEAD) / 2**20:.0f} MiB (a chunk's state twice and its records, or all records "
                  f"when the store is read, plus jax)" + (f" of {have / 2**20:.0f} MiB available" if have else "")
                  + (" - TOO MUCH: the sweep would be refused" if have and peak + JAX_OVERHEAD > have else ""))
