@@ -24,7 +24,8 @@ host's CPU, the devices, and the group's static configuration, input shapes, sha
 and block length. Only the
 built-in algorithm families are kept (a plugin's code is not in the key); code that
 patches ``iaes_jax`` at run time must turn the cache off. An entry is written
-atomically; one that cannot be read is ignored (and compiled again).
+atomically; one that cannot be read is ignored (and compiled again). An entry is a
+pickle, and loading one runs its code: the directory must be the user's own.
 
 Several processes may share the directory. jax (0.10) writes an entry without a lock
 and not atomically (``Path.write_bytes``; only with ``jax_compilation_cache_max_size``
