@@ -9,7 +9,7 @@ through jax's own options (``jax_compilation_cache_dir``, every program cached
 whatever its compile time or size); a cached program is the same executable, so
 records are the same bits with and without the cache.
 
-The directory holds ``xla/`` (jax's entries, one file ``<key>-cache`` per program),
+The directory holds ``xla/<source>/`` (jax's entries, one file ``<key>-cache`` per program),
 ``programs/`` (a compile group's two programs kept whole, see below) and
 ``calibration.json`` (the dry run's throughput per device kind and count and versions,
 see :func:`calibration` and :func:`save_calibration`). ``iaes cache info`` and
@@ -270,7 +270,8 @@ def save_programs(key: str, compiled, out_info) -> None:
     """Keep ``compiled`` (jax ``Compiled`` programs, compiled in this process: one that jax loaded
     from its cache serialises without its kernels) under ``key``, with ``out_info`` (a pytree of
     ``jax.ShapeDtypeStruct``, kept without shardings); atomically, nothing when the cache is off or
-    a program cannot be serialised."""
+    a program cannot be serialised. A directory that cannot be written is a warning, as jax's own
+    cache makes it: the programs at hand still run."""
     import pickle
 
     import jax
@@ -290,9 +291,14 @@ def save_programs(key: str, compiled, out_info) -> None:
         temporary.write_bytes(pickle.dumps({"key": key, "out_info": shapes, "programs": programs}))
         os.replace(temporary, path)
     except OSError as exc:
-        temporary.unlink(missing_ok=True)
-        raise CacheError(f"{path}: cannot be written ({exc.strerror}); set {DIR_ENV} to a writable "
-                         f"directory or {OFF_ENV}=1") from None
+        import warnings
+
+        try:
+            temporary.unlink(missing_ok=True)
+        except OSError:
+            pass
+        warnings.warn(f"{path}: cannot be written ({exc.strerror}); the programs are not kept (set {DIR_ENV} "
+                      f"to a writable directory or {OFF_ENV}=1)", stacklevel=2)
 
 
 # ----------------------------------------------------------------------------

@@ -198,6 +198,14 @@ def test_whole_programs_are_kept_for_our_families_only_and_never_for_patched_cod
         cache.save_programs(cache.program_key("test", 3), [], None)
     assert not cache._program_path(cache.program_key("test", 3)).exists()
 
+    def refused(*_):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(cache.os, "replace", refused)  # a directory that cannot be written: a warning
+    with pytest.warns(UserWarning, match=r"\.pkl: cannot be written \(Permission denied\); the programs are not kept"):
+        cache.save_programs(cache.program_key("test", 4), [], {})
+    assert not list(path.parent.glob(".*.tmp"))  # and no temporary file left behind
+
 
 def test_entries_of_old_source_versions_are_pruned(monkeypatch, tmp_path):
     monkeypatch.setenv(cache.DIR_ENV, str(tmp_path))
