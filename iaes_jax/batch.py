@@ -133,10 +133,13 @@ def batch_shapes(configs: list[AlgoConfig], count: int, sharding, seed: int = 0)
 
 def _keepable(static: RunStatic) -> bool:
     """Whether a group's programs may be kept whole in the cache: its family is one of ours (a
-    plugin's code is not part of :func:`~.cache.program_key`) and this is a single-process run
-    (a program of several processes spans devices that this one cannot load it on)."""
+    plugin's code is not part of :func:`~.cache.program_key`), this is a single-process run (a
+    program of several processes spans devices that this one cannot load it on) and this jax can
+    (:func:`~.cache.can_keep`)."""
+    from .cache import can_keep
+
     ours = getattr(FAMILIES.get(static.family), "__name__", "").startswith(__name__.split(".")[0] + ".")
-    return ours and jax.process_count() == 1
+    return ours and jax.process_count() == 1 and can_keep()
 
 
 def traced_programs(static: RunStatic, keys, algo_params, schedule: Schedule, sharding, length: int) -> dict:

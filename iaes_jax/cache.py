@@ -225,11 +225,23 @@ def program_key(*parts) -> str:
     import jaxlib
     import numpy
 
-    config = sorted((k, repr(v)) for k, v in jax.config.values.items() if "cache" not in k)
+    config = sorted((k, repr(v)) for k, v in jax.config.values.items() if "cache" not in k)  # see can_keep
     backend = jax.devices()[0].client
     text = repr((PROGRAM_FORMAT, source_digest(), jax.__version__, jaxlib.__version__, numpy.__version__, config,
                  os.environ.get("XLA_FLAGS", ""), backend.platform, backend.platform_version, _host(), parts))
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def can_keep() -> bool:
+    """Whether this jax can key and serialise whole programs (its configuration readable as one
+    dict, ``jax.experimental.serialize_executable`` present); else nothing is kept or looked up."""
+    import importlib.util
+
+    import jax
+
+    if importlib.util.find_spec("jax.experimental.serialize_executable") is None:
+        return False
+    return isinstance(getattr(jax.config, "values", None), dict)
 
 
 def _program_path(key: str) -> Path:
@@ -281,7 +293,7 @@ def save_programs(key: str, compiled, out_info) -> None:
         return
     try:
         programs = [serialize_executable.serialize(c) for c in compiled]
-    except (ValueError, NotImplementedError):
+    except Exception:  # this jax cannot serialise these programs: they are just not kept
         return
     shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), out_info)
     path = _program_path(key)
