@@ -21,7 +21,7 @@ compile group are also kept serialised, compiled, under a key made of everything
 fixes them without tracing (:func:`program_key`): the source of every ``iaes_jax``
 module, the jax, jaxlib and numpy versions, jax's configuration, ``XLA_FLAGS``, the
 host's CPU, the devices, and the group's static configuration, input shapes, sharding
-and block length. Only the
+and block length. jax's cache does not also keep them (:func:`compiling_to_keep`). Only the
 built-in algorithm families are kept (a plugin's code is not in the key); code that
 patches ``iaes_jax`` at run time must turn the cache off. An entry is written
 atomically; one that cannot be read is ignored (and compiled again). An entry is a
@@ -79,9 +79,9 @@ KEPT_SOURCES = 3  # source versions whose jax entries are kept (the current one 
 
 def jax_cache_dir() -> Path:
     """Where jax keeps its entries: ``xla/<source>`` under :func:`cache_dir`, ``<source>`` the first
-    16 digits of :func:`source_digest`. One folder per version of the package's source, so that a
-    compile group's programs reach jax's cache only compiled here and now (a program jax loaded
-    from its cache cannot be serialised again whole, see :func:`save_programs`)."""
+    16 digits of :func:`source_digest`. One folder per version of the package's source, so that the
+    entries of old versions are pruned whole (:func:`_prune_sources`); the compile groups kept
+    whole are not among them (:func:`compiling_to_keep`)."""
     return cache_dir() / XLA / source_digest()[:16]
 
 
@@ -276,6 +276,27 @@ def load_programs(entry: dict, devices) -> tuple | None:
         return None
     _count_loaded(len(loaded))
     return loaded
+
+
+@contextmanager
+def compiling_to_keep(key: str | None):
+    """A block whose compiles jax does not write to its own cache when they are to be kept whole
+    under ``key`` (None: written as any other). jax still reads its cache there, but finds none of
+    these programs: an executable that jax loaded from its cache serialises without its kernels,
+    so a group of another block length whose init program jax already held could never be kept
+    whole. The programs/ entry is their only copy on disk."""
+    if key is None or not cache_enabled() or _PATCHED:
+        yield
+        return
+    import jax
+
+    name = "jax_persistent_cache_min_compile_time_secs"
+    before = getattr(jax.config, name)
+    jax.config.update(name, float("inf"))  # jax writes only programs that took at least this long
+    try:
+        yield
+    finally:
+        jax.config.update(name, before)
 
 
 def save_programs(key: str, compiled, out_info) -> None:

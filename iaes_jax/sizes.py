@@ -57,3 +57,25 @@ def check_fits(needed: int, what: str, hint: str = "use fewer runs or generation
     if have is not None and needed + JAX_OVERHEAD > have:
         raise UsageError(f"{what}: needs about {gib(needed + JAX_OVERHEAD)} ({gib(needed)} of runs, "
                          f"{gib(JAX_OVERHEAD)} for jax), but {gib(have)} is available; {hint}")
+
+
+def return_freed_memory() -> bool:
+    """Give the heap pages that this process has freed back to the system (glibc's
+    ``malloc_trim``); True where that was done, False where the C library has no such call.
+
+    XLA's compiler frees its working memory (some 300 MiB for a run group's programs) but the C
+    library keeps the pages; the runs' state and records, allocated next as large blocks of their
+    own, would then come on top of it. Called once a group's programs are compiled, so that a
+    batch's peak memory is the larger of compiling and running, not their sum."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        trim = ctypes.CDLL(name).malloc_trim if name else None
+    except (OSError, AttributeError):
+        trim = None
+    if trim is None:
+        return False
+    trim(0)
+    return True

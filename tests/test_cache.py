@@ -124,11 +124,11 @@ def test_the_calibration_rollout_gives_a_rate():
     assert measure(1, runs_per_device=2, steps=2, repeats=1) > 0
 
 
-def _sweep(tmp_path, out, *flags):
-    """``iaes sweep tiny.toml --out OUT`` in a new process, with the cache in ``tmp_path/cache``."""
+def _sweep(tmp_path, out, *flags, sweep="tiny.toml"):
+    """``iaes sweep SWEEP --out OUT`` in a new process, with the cache in ``tmp_path/cache``."""
     env = {k: v for k, v in os.environ.items() if not k.startswith(("XLA_FLAGS", "JAX_"))}
     env[cache.DIR_ENV] = str(tmp_path / "cache")
-    return subprocess.run([sys.executable, "-m", "iaes_jax", "sweep", str(tmp_path / "tiny.toml"), "--out", str(out),
+    return subprocess.run([sys.executable, "-m", "iaes_jax", "sweep", str(tmp_path / sweep), "--out", str(out),
                            "--no-progress", *flags], capture_output=True, text=True, env=env, timeout=600)
 
 
@@ -143,10 +143,23 @@ def test_records_are_the_same_bits_compiled_or_loaded_from_the_cache(tmp_path):
     second = _sweep(tmp_path, tmp_path / "second")  # loads them: nothing traced
     assert second.returncode == 0, second.stderr
     assert f"{n} of {n} programs from the compile cache" in second.stdout
-    kept[0].write_bytes(kept[0].read_bytes()[:1000])  # a torn entry: traced and loaded from jax's entries
+    kept[0].write_bytes(kept[0].read_bytes()[:1000])  # a torn entry: traced, compiled and kept again
     torn = _sweep(tmp_path, tmp_path / "torn")
     assert torn.returncode == 0, torn.stderr
-    assert f"{n} of {n} programs from the compile cache" in torn.stdout
+    assert f"{n - 2} of {n} programs from the compile cache" in torn.stdout  # init and block: jax does not hold them
+    assert kept == sorted((tmp_path / "cache" / "programs").rglob("*.pkl"))
+    again = _sweep(tmp_path, tmp_path / "again")  # the entry is whole again
+    assert again.returncode == 0 and f"{n} of {n} programs from the compile cache" in again.stdout
+    # Finding: a group of another block length, whose init program jax's cache already held, was
+    # never kept whole (an executable that jax loaded serialises without its kernels)
+    (tmp_path / "longer.toml").write_text(TINY.replace("generations = 12", "generations = 20"))
+    counts = []
+    for name in ("longer1", "longer2"):
+        longer = _sweep(tmp_path, tmp_path / name, sweep="longer.toml")
+        assert longer.returncode == 0, longer.stderr
+        counts.append(tuple(map(int, re.search(r"(\d+) of (\d+) programs from the compile cache", longer.stdout).groups())))
+    m = counts[0][1]
+    assert counts == [(m - 2, m), (m, m)]  # init and block compiled (the others from jax's cache), then loaded
     off = _sweep(tmp_path, tmp_path / "off", "--no-cache")
     assert off.returncode == 0, off.stderr
     assert "compile cache off" in off.stdout

@@ -669,6 +669,15 @@ def test_a_sweep_too_big_for_memory_is_refused_before_anything_is_written(tmp_pa
     assert "TOO MUCH: the sweep would be refused" in dry_run_report(spec, 4, 1)
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc_trim")
+def test_freed_compiler_memory_is_given_back_on_linux():
+    """Finding: a cold 10,000-run bench peaked at 1,740 MiB, the compiler's freed heap under the
+    runs' state; given back after compiling, 1,430 MiB."""
+    from iaes_jax.sizes import return_freed_memory
+
+    assert return_freed_memory() is True
+
+
 def test_record_and_state_sizes_come_from_the_run_itself():
     from iaes_jax.sweep.runner import memory_needed, build_manifest
 
