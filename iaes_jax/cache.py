@@ -75,6 +75,7 @@ def cache_enabled() -> bool:
 
 
 KEPT_SOURCES = 3  # source versions whose jax entries are kept (the current one and the newest others)
+KEPT_GROUPS = 64  # compile groups kept whole per source version (the most recently used; 1.5-3.5 MB each)
 
 
 def jax_cache_dir() -> Path:
@@ -256,11 +257,29 @@ def stored_programs(key: str) -> dict | None:
 
     if not cache_enabled() or _PATCHED:
         return None
+    path = _program_path(key)
     try:
-        entry = pickle.loads(_program_path(key).read_bytes())
+        entry = pickle.loads(path.read_bytes())
     except Exception:  # missing, torn or from another format: compile instead
         return None
-    return entry if isinstance(entry, dict) and entry.get("key") == key else None
+    if not (isinstance(entry, dict) and entry.get("key") == key):
+        return None
+    try:
+        os.utime(path)  # used now: the last to be pruned (_prune_groups)
+    except OSError:
+        pass
+    return entry
+
+
+def _prune_groups(folder: Path) -> None:
+    """Remove all but the :data:`KEPT_GROUPS` most recently used entries of ``folder`` (by
+    modification time, which :func:`stored_programs` renews on each use)."""
+    try:
+        entries = sorted(folder.glob("*.pkl"), key=lambda p: p.stat().st_mtime, reverse=True)
+        for path in entries[KEPT_GROUPS:]:
+            path.unlink(missing_ok=True)
+    except OSError:  # another process pruning too: nothing to do
+        pass
 
 
 def load_programs(entry: dict, devices) -> tuple | None:
@@ -323,6 +342,7 @@ def save_programs(key: str, compiled, out_info) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         temporary.write_bytes(pickle.dumps({"key": key, "out_info": shapes, "programs": programs}))
         os.replace(temporary, path)
+        _prune_groups(path.parent)
     except OSError as exc:
         import warnings
 

@@ -220,6 +220,19 @@ def test_whole_programs_are_kept_for_our_families_only_and_never_for_patched_cod
     assert not list(path.parent.glob(".*.tmp"))  # and no temporary file left behind
 
 
+def test_only_the_most_recently_used_groups_are_kept_whole(monkeypatch, tmp_path):
+    """Finding: every distinct (group, padded runs, block length) added an entry, without bound."""
+    monkeypatch.setenv(cache.DIR_ENV, str(tmp_path))
+    monkeypatch.setattr(cache, "KEPT_GROUPS", 2)
+    keys = [cache.program_key("test", i) for i in range(3)]
+    for age, key in enumerate(keys[:2]):
+        cache.save_programs(key, [], {})
+        os.utime(cache._program_path(key), (1000 + age, 1000 + age))
+    assert cache.stored_programs(keys[0])["key"] == keys[0]  # used: now the newest
+    cache.save_programs(keys[2], [], {})
+    assert [cache._program_path(k).exists() for k in keys] == [True, False, True]
+
+
 def test_entries_of_old_source_versions_are_pruned(monkeypatch, tmp_path):
     monkeypatch.setenv(cache.DIR_ENV, str(tmp_path))
     current = cache.source_digest()[:16]
