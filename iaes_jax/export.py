@@ -53,7 +53,8 @@ may appear, as Python's json writes it, in parameters such as ``R_max``):
     ``regions.champ``) and ``hall_of_fame`` (the region's other valid antibodies, by
     slot). An antibody: ``slot``, ``genome`` [P], ``concentration``, ``resource``,
     ``champion_window_mean`` (mean of its last ``evaluations`` champion fitnesses; null
-    when none: an emptied window has no mean) and ``evaluations``. (1+1)-online EA: one entry with ``region``,
+    when none: an emptied window has no mean), ``evaluations`` and ``joined`` (the region's
+    visit at which it was promoted into the Hall of Fame; 0: its first). (1+1)-online EA: one entry with ``region``,
     ``paratope``, ``visits`` null, ``champion`` = ``{slot: null, genome, fitness (its
     last measured fitness), sigma}`` and an empty ``hall_of_fame``.
 """
@@ -128,6 +129,7 @@ def _antibody(state: dict, k: int, h: int) -> dict:
         "champion_window_mean": window_mean(state["regions.champion_window"][k, h],
                                             int(state["regions.champion_count"][k, h])),
         "evaluations": int(state["regions.champion_count"][k, h]),
+        "joined": int(state["regions.joined"][k, h]),
     }
 
 

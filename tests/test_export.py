@@ -117,6 +117,7 @@ def test_champions_match_the_archive(hof):
             h, n = a["slot"], a["evaluations"]
             assert a["concentration"] == float(flat["regions.concentration"][k, h])
             assert a["resource"] == float(flat["regions.resource"][k, h])
+            assert a["joined"] == int(flat["regions.joined"][k, h]) <= c["visits"]
             window = flat["regions.champion_window"][k, h]
             assert a["champion_window_mean"] == (pytest.approx(window[len(window) - n:].mean()) if n else None)
     assert sum(1 + len(c["hall_of_fame"]) for c in found) > len(found)  # iAES-HoF keeps more than champions
