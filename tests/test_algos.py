@@ -596,6 +596,34 @@ def test_what_inert_parameters_names_changes_no_decision():
     assert np.asarray(d.region_evicted).any() and np.asarray(d.exhausted).any()
 
 
+def test_with_no_more_generations_than_region_slots_nothing_is_evicted():
+    """Finding: max_regions was flagged "acts only rarely" even where the run's generations cannot
+    fill its slots (one region at most per generation), and C, read only by region eviction with
+    hof_size = 1 and select = nearest, stayed "rare" there too."""
+    base = {"epsilon": 0.3, "max_regions": 16, "hof_capacity": 1, "p_reeval": 0.5}
+    config = configure("iaes", base)
+    found = inert_parameters(config, generations=16)
+    assert found["max_regions"].level == "inert"
+    assert found["max_regions"].reason == "16 generations create at most 16 regions: all fit in 16 slots, none is evicted"
+    assert {k for k, v in found.items() if v.level == "inert"} >= {"alpha", "C_cap", "use_concentration"}
+    assert "max_regions" not in inert_parameters(config, generations=17)  # it may act: no flag
+    assert inert_parameters(config, generations=17)["alpha"].level == "rare"
+    assert inert_parameters(config)["max_regions"].level == "rare"  # generations not known
+    g = 16
+    rng = np.random.default_rng(7)
+    epitopes = jnp.asarray(np.clip(rng.uniform(0, 1, (4, 4))[rng.integers(0, 4, g)] + rng.normal(0, 0.05, (g, 4)),
+                                   0, 1), jnp.float32)
+    configs = [config] + [configure("iaes", {**base, **change}) for change in ({"alpha": 0.9}, {"C_cap": 13.0})]
+    static = iaes.make_static([c.params for c in configs], {"max_regions": 16, "hof_capacity": 1}, 3, 4, 20)
+    p = jax.tree.map(lambda *xs: jnp.stack(xs), *[iaes.make_params(c.params) for c in configs])
+    state, (d, genomes, _) = jax.jit(jax.vmap(lambda q: scripted(iaes, q, static, epitopes, jnp.zeros(3), g)))(p)
+    assert int(np.asarray(d.created[0]).sum()) >= 2 and not np.asarray(d.region_evicted).any()
+    assert not np.array_equal(state.regions.concentration[0], state.regions.concentration[1])  # eq. C acted
+    for other in (1, 2):
+        for field, values in [("genome", genomes), *d._asdict().items()]:
+            np.testing.assert_array_equal(values[0], values[other], err_msg=f"{configs[other].params}: {field}")
+
+
 # ----------------------------------------------------------------------------
 # configuration errors
 

@@ -73,7 +73,8 @@ def test_the_optional_members_are_checked_where_present():
     assert problems(bare) == []
     assert problems(types.SimpleNamespace(**vars(bare), ACTS={"epsilon": 3})) == ["ACTS: expected a table {key: text}"]
     assert problems(types.SimpleNamespace(**vars(bare), inert=lambda config: {})) == [
-        "inert: expected a function with arguments (values, capacities)"]
+        "inert: expected a function with arguments (values, capacities) or (values, capacities, generations)"]
+    assert problems(types.SimpleNamespace(**vars(bare), inert=lambda values, capacities, generations: {})) == []
     assert problems(types.SimpleNamespace(**vars(bare), ACTS=iaes.ACTS, inert=iaes.inert)) == []
 
 

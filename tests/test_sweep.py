@@ -154,15 +154,16 @@ def test_sweep_files_take_the_switches(tmp_path):
 
 @pytest.mark.slow
 def test_dry_run_warns_of_a_grid_key_that_cannot_act(tmp_path, capsys):
-    """An alpha grid for iaes (hof_size 1, select nearest) acts only through region eviction;
-    reselect cannot act without a Hall of Fame; for the HoF entry both act."""
+    """An alpha grid for iaes (hof_size 1, select nearest) acts only through region eviction, which
+    12 generations cannot reach with 32 slots; reselect cannot act without a Hall of Fame; for the
+    HoF entry both act."""
     text = tiny(**{"epsilon = [0.3, 0.6]": 'alpha = [0.1, 0.3, 0.5]\nreselect = ["concentration", "newest"]'})
     assert main(["sweep", str(write(tmp_path, text)), "--dry-run"]) == 0
     warnings = [line for line in capsys.readouterr().out.splitlines() if line.startswith("warning")]
     assert warnings == [
-        "warning: entry 'iaes', grid key 'alpha': acts only rarely (at all 6 grid points): with hof_size = 1 and "
-        "select = nearest C is read only by region eviction, when a new region is needed and all 32 region slots "
-        "are in use",
+        "warning: entry 'iaes', grid key 'alpha': cannot act (at all 6 grid points): with hof_size = 1 and "
+        "select = nearest C is read only by region eviction, and 12 generations create at most 12 regions: all "
+        "fit in 32 slots",
         "warning: entry 'iaes', grid key 'reselect': cannot act (at all 6 grid points): hof_size = 1: a "
         "re-selection has no other antibody to choose"]
     text = tiny(**{"epsilon = [0.3, 0.6]": "p_reeval = [0.0, 0.2]\neta = [-0.6, -0.3]",

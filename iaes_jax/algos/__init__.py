@@ -152,12 +152,19 @@ def when_acts(name: str) -> dict[str, str]:
     return dict(getattr(_module(ALGORITHMS[canonical_name(name)][0]), "ACTS", None) or {})
 
 
-def inert_parameters(config: AlgoConfig) -> dict[str, Inert]:
+def inert_parameters(config: AlgoConfig, generations: int | None = None) -> dict[str, Inert]:
     """The parameters of ``config`` that cannot change a record (``Inert.level == 'inert'``) or can
     only through a rare path (``'rare'``), each with the reason: its family's optional ``inert``
-    (docs/algorithms.md section 3.11); empty for a family without it."""
+    (docs/algorithms.md section 3.11), told the run's ``generations`` when given and when it takes
+    them; empty for a family without it."""
+    import inspect
+
     rules = getattr(config.module, "inert", None)
-    return {} if rules is None else dict(rules(config.params, dict(config.capacities)))
+    if rules is None:
+        return {}
+    known = {} if generations is None or "generations" not in inspect.signature(rules).parameters else {
+        "generations": generations}
+    return dict(rules(config.params, dict(config.capacities), **known))
 
 
 def parameter_ranges(name: str) -> dict[str, str]:

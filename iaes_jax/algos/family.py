@@ -25,7 +25,8 @@ member           kind       what it is
 ================ ========== ==================================================
 
 Two members are optional: ``ACTS`` (``{key: text}``, when each parameter can act,
-printed by ``iaes params``) and ``inert`` (``(values, capacities) -> {key: Inert}``:
+printed by ``iaes params``) and ``inert`` (``(values, capacities) -> {key: Inert}``, or
+``(values, capacities, generations)`` with ``generations`` None when not known:
 for one validated configuration, the parameters that cannot change a record or
 can only through a rare path, each with its reason; ``iaes sweep --dry-run`` warns
 when a grid varies one). :mod:`.reach` holds the built-in families' rules.
@@ -110,6 +111,7 @@ class Family(Configurable, Protocol):
 
 
 OPTIONAL = ("ACTS", "inert")  # see the module docstring
+INERT_ARGUMENTS = (["values", "capacities"], ["values", "capacities", "generations"])
 TABLES = ("PARAMS", "CAPACITIES")
 TYPES = ("Params", "Static", "State", "Choice")
 FUNCTIONS = ("validate", "make_params", "make_static", "init", "ask", "tell", "champion")
@@ -170,8 +172,9 @@ def problems(module, protocol: type = Family) -> list[str]:
         found.append("ACTS: expected a table {key: text}")
     inert = getattr(module, "inert", None)
     if protocol is Family and inert is not None and not (
-            inspect.isfunction(inert) and _arguments(inert) == ["values", "capacities"]):
-        found.append("inert: expected a function with arguments (values, capacities)")
+            inspect.isfunction(inert) and _arguments(inert) in INERT_ARGUMENTS):
+        found.append("inert: expected a function with arguments (values, capacities) or (values, capacities, "
+                     "generations)")
     static = getattr(module, "Static", None)
     if protocol is Family and inspect.isclass(static):
         params = getattr(static, "__dataclass_params__", None)

@@ -70,10 +70,10 @@ IAES_ACTS = {
 }
 
 
-def iaes_inert(values: dict, capacities: dict) -> dict[str, Inert]:
+def iaes_inert(values: dict, capacities: dict, generations: int | None = None) -> dict[str, Inert]:
     """The parameters of one validated iAES / iAES-HoF configuration (``values``, ``capacities``)
     that cannot change a record, or can only through a rare path (docs/algorithms.md
-    section 3.11): ``{key: Inert}``."""
+    section 3.11), for runs of ``generations`` (None: not known): ``{key: Inert}``."""
     v = values
     out: dict[str, Inert] = {}
 
@@ -84,6 +84,9 @@ def iaes_inert(values: dict, capacities: dict) -> dict[str, Inert]:
         out.setdefault(key, Inert("rare", reason))
 
     one_region = math.isinf(v["epsilon"])
+    k = capacities["max_regions"]  # a generation creates one region at most (section 3.2): G <= K never evicts
+    no_eviction = (generations is not None and k >= generations
+                   and f"and {generations} generations create at most {generations} regions: all fit in {k} slots")
     hof = v["hof_size"] > 1
     coins = v["p_reeval"] > 0
     # a trend, hence eq. C and degradation, needs two values in a champion window: a coin re-evaluation
@@ -107,6 +110,8 @@ def iaes_inert(values: dict, capacities: dict) -> dict[str, Inert]:
         c_unread = c_rare = None  # read by stimulation, re-selection or HoF eviction
     elif one_region:
         c_unread, c_rare = "with one region (epsilon = inf) and hof_size = 1 nothing reads C", None
+    elif no_eviction:
+        c_unread, c_rare = f"with hof_size = 1 and select = nearest C is read only by region eviction, {no_eviction}", None
     else:
         c_unread, c_rare = None, (f"with hof_size = 1 and select = nearest C is read only by region eviction, "
                                   f"when a new region is needed and all {capacities['max_regions']} region "
@@ -169,7 +174,9 @@ def iaes_inert(values: dict, capacities: dict) -> dict[str, Inert]:
     if one_region:
         for key in ("max_regions", "select", "new_region_genome"):
             inert(key, "epsilon = inf: one region")
-    else:
+    elif no_eviction:
+        inert("max_regions", f"{no_eviction[4:]}, none is evicted")
+    elif generations is None:  # with fewer slots than generations it acts when the run needs more regions
         rare("max_regions", f"only when a new region is needed and all {capacities['max_regions']} slots are "
                             "in use (region_evicted counts it)")
     inert("hof_capacity", f"slots at or above hof_size = {v['hof_size']} are never used: it changes the compiled "

@@ -472,7 +472,7 @@ def grid_warnings(spec: SweepSpec) -> list[str]:
     lines = []
     for e, entry in enumerate(spec.entries):
         configs = [c for c, owner in enumerate(spec.config_entry) if owner == e]
-        verdicts = [inert_parameters(spec.configs[c]) for c in configs]
+        verdicts = [inert_parameters(spec.configs[c], spec.generations) for c in configs]
         for key, values in spec.grid.items():
             if len(values) < 2 or not all(key in spec.points[c] for c in configs):
                 continue
