@@ -242,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     prm = sub.add_parser("params", help="list the algorithms (plugins too), or one algorithm's parameters and defaults")
     prm.add_argument("algo", nargs="?", default=None,
                      help="one-plus-one, iaes, iaes-hof, offline-es or a plugin's algorithm (none: list them)")
+    prm.add_argument("--generations", type=int, default=None, metavar="G",
+                     help="say which parameters cannot act in runs of G generations (e.g. max_regions >= G: no "
+                          "region is ever evicted)")
     return parser
 
 
@@ -419,9 +422,15 @@ def cmd_params(args) -> int:
         print("\nwhen each can act (docs/algorithms.md):")
         for key, _, _, _ in rows:
             print(f"  {key:{widths[0]}s}  {acts.get(key, '-')}")
-    inert = inert_parameters(configure(args.algo))
+    if args.generations is not None:
+        from .limits import run_integer_problems
+
+        for _, expected in run_integer_problems(generations=args.generations):
+            raise UsageError(f"--generations: expected {expected}, got {args.generations}")
+    inert = inert_parameters(configure(args.algo), args.generations)
     if inert:
-        print(f"\nat the defaults of {configure(args.algo).name}:")
+        over = "" if args.generations is None else f", over {args.generations} generations"
+        print(f"\nat the defaults of {configure(args.algo).name}{over}:")
         for key, _, _, _ in rows:
             if key in inert:
                 what = "cannot act" if inert[key].level == "inert" else "acts only rarely"

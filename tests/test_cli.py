@@ -68,6 +68,14 @@ def test_params_says_when_each_parameter_can_act(capsys):
             in defaults.splitlines())
     assert any(line.startswith("  alpha                   acts only rarely: with hof_size = 1 and select = nearest")
                for line in defaults.splitlines())
+    assert "  max_regions             acts only rarely: only when a new region is needed" in defaults
+    assert main(["params", "iaes", "--generations", "20"]) == 0  # 20 generations cannot fill 32 slots
+    defaults = capsys.readouterr().out.split("\nat the defaults of iaes, over 20 generations:\n")[1]
+    assert ("  max_regions             cannot act: 20 generations create at most 20 regions: all fit in 32 slots, "
+            "none is evicted") in defaults.splitlines()
+    assert "  alpha                   cannot act: with hof_size = 1 and select = nearest" in defaults
+    assert main(["params", "iaes", "--generations", "0"]) == 2
+    assert "iaes params: error: --generations: expected an integer >= 1, got 0" in capsys.readouterr().err
     assert main(["params", "one-plus-one"]) == 0
     out = capsys.readouterr().out
     assert "when each can act" in out and "at the defaults" not in out  # nothing is inert there
