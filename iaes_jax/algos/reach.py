@@ -86,7 +86,7 @@ def iaes_inert(values: dict, capacities: dict, generations: int | None = None) -
     one_region = math.isinf(v["epsilon"])
     k = capacities["max_regions"]  # a generation creates one region at most (section 3.2): G <= K never evicts
     no_eviction = (generations is not None and k >= generations
-                   and f"and {generations} generations create at most {generations} regions: all fit in {k} slots")
+                   and f"{generations} generations create at most {generations} regions: all fit in {k} slots")
     hof = v["hof_size"] > 1
     coins = v["p_reeval"] > 0
     # a trend, hence eq. C and degradation, needs two values in a champion window: a coin re-evaluation
@@ -111,7 +111,8 @@ def iaes_inert(values: dict, capacities: dict, generations: int | None = None) -
     elif one_region:
         c_unread, c_rare = "with one region (epsilon = inf) and hof_size = 1 nothing reads C", None
     elif no_eviction:
-        c_unread, c_rare = f"with hof_size = 1 and select = nearest C is read only by region eviction, {no_eviction}", None
+        c_unread, c_rare = (f"with hof_size = 1 and select = nearest C is read only by region eviction, and "
+                            f"{no_eviction}"), None
     else:
         c_unread, c_rare = None, (f"with hof_size = 1 and select = nearest C is read only by region eviction, "
                                   f"when a new region is needed and all {capacities['max_regions']} region "
@@ -175,7 +176,7 @@ def iaes_inert(values: dict, capacities: dict, generations: int | None = None) -
         for key in ("max_regions", "select", "new_region_genome"):
             inert(key, "epsilon = inf: one region")
     elif no_eviction:
-        inert("max_regions", f"{no_eviction[4:]}, none is evicted")
+        inert("max_regions", f"{no_eviction}, none is evicted")
     elif generations is None:  # with fewer slots than generations it acts when the run needs more regions
         rare("max_regions", f"only when a new region is needed and all {capacities['max_regions']} slots are "
                             "in use (region_evicted counts it)")
