@@ -187,7 +187,7 @@ def _trace_group(static: RunStatic, keys, algo_params, schedule: Schedule, shard
 def _compiled(programs: dict, sharding) -> tuple:
     """A group's compiled ``(init, block)``: loaded from the cache's entry, else compiled from the
     traces (tracing them first if a stored entry could not be loaded) and kept in the cache."""
-    from .cache import compiling_to_keep, load_programs, save_programs
+    from .cache import compile_counts, compiling_to_keep, load_programs, save_programs
     from .sizes import return_freed_memory
 
     if programs["stored"] is not None:
@@ -196,9 +196,10 @@ def _compiled(programs: dict, sharding) -> tuple:
         if loaded is not None:
             return loaded
         programs["traced"] = programs["trace"]()[0]
-    with compiling_to_keep(programs["key"]):  # compiled here: jax's cache never holds a group kept whole
+    hits = compile_counts()["hits"]
+    with compiling_to_keep(programs["key"]):
         compiled = tuple(p.lower().compile() for p in programs["traced"])
-    if programs["key"] is not None:
+    if programs["key"] is not None and compile_counts()["hits"] == hits:  # compiled here, not loaded by jax
         save_programs(programs["key"], compiled, programs["out_info"])
     return_freed_memory()  # the compiler's working memory, before the runs' state is allocated
     return compiled

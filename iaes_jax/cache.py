@@ -299,12 +299,14 @@ def load_programs(entry: dict, devices) -> tuple | None:
 
 @contextmanager
 def compiling_to_keep(key: str | None):
-    """A block whose compiles jax does not write to its own cache when they are to be kept whole
-    under ``key`` (None: written as any other). jax still reads its cache there, but finds none of
-    these programs: an executable that jax loaded from its cache serialises without its kernels,
-    so a group of another block length whose init program jax already held could never be kept
-    whole. The programs/ entry is their only copy on disk."""
-    if key is None or not cache_enabled() or _PATCHED:
+    """A block whose compiles jax does not write to its own cache when they are programs of a
+    group that may be kept whole under ``key`` (None: written as any other): also under
+    :func:`patched_code` (``iaes bench --profile`` compiles the unstubbed program there too) and
+    with the cache turned off after jax opened it. jax still reads its cache there, but finds
+    none of these programs: an executable that jax loaded from its cache serialises without its
+    kernels, so a group whose program jax already held could never be kept whole (and one kept
+    from such an executable could not run). The programs/ entry is their only copy on disk."""
+    if key is None:
         yield
         return
     import jax

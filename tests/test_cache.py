@@ -173,6 +173,47 @@ def test_records_are_the_same_bits_compiled_or_loaded_from_the_cache(tmp_path):
                 assert np.array_equal(value, store.final_state(run)[key]), (run, key)
 
 
+@pytest.mark.slow
+def test_a_group_whose_programs_jax_already_holds_is_not_kept_without_its_kernels(monkeypatch, tmp_path):
+    """Finding (CI): a group compiled where it could not be kept (``iaes bench --profile``'s whole
+    program, the cache turned off after jax opened it) was written to jax's cache; compiling it
+    again to keep it loaded jax's executable, which serialises without its kernels, and the kept
+    entry failed at its first run ("Function ... not found")."""
+    import jax
+
+    from iaes_jax import batch
+    from iaes_jax.algos import configure
+    from iaes_jax.arena.spec import load_arena
+    from iaes_jax.devices import run_sharding
+    from iaes_jax.schedule import constant_schedule
+
+    monkeypatch.setenv(cache.DIR_ENV, str(tmp_path))  # the kept entries; jax's cache is the session's
+    spec = load_arena("webots_epuck")
+    config = configure("one-plus-one")
+    static = batch.run_static([config], spec, 7)  # steps no other test uses: a program of this test's own
+    schedule = constant_schedule(spec, "oa", 3)
+    keys, params = batch.run_inputs([config] * 3, [0, 1, 2], 5)
+    sharding = run_sharding()
+
+    def records():
+        batch._PROGRAMS.clear()
+        jax.clear_caches()  # else jit hands back the executable it compiled before
+        return batch.execute(static, keys, params, schedule, sharding)[0]
+
+    with cache.patched_code(), cache.compiling_to_keep("a key"):  # the profile's whole program
+        assert jax.config.jax_persistent_cache_min_compile_time_secs == float("inf")
+    with monkeypatch.context() as patch:
+        patch.setattr(batch, "_keepable", lambda static: False)  # compiled without a key: jax writes it
+        before = records()
+    hits = cache.compile_counts()["hits"]
+    kept = records()  # keepable now, but jax's cache serves the compile
+    assert cache.compile_counts()["hits"] > hits
+    assert not list(tmp_path.rglob("*.pkl"))  # so it is not kept
+    again = records()  # and compiled (from jax's cache) again, not loaded from a kernel-less entry
+    for key, value in before.items():
+        assert value.tobytes() == kept[key].tobytes() == again[key].tobytes(), key
+
+
 def test_no_cache_is_a_flag_of_every_command_that_computes():
     from iaes_jax.cli import build_parser
 
