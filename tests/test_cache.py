@@ -190,9 +190,11 @@ def test_a_group_whose_programs_jax_already_holds_is_not_kept_without_its_kernel
     monkeypatch.setenv(cache.DIR_ENV, str(tmp_path))  # the kept entries; jax's cache is the session's
     spec = load_arena("webots_epuck")
     config = configure("one-plus-one")
-    static = batch.run_static([config], spec, 7)  # steps no other test uses: a program of this test's own
+    static = batch.run_static([config], spec, 7)
     schedule = constant_schedule(spec, "oa", 3)
-    keys, params = batch.run_inputs([config] * 3, [0, 1, 2], 5)
+    # 11 runs (12 padded) of 7 control steps: no other test's programs, whose jax entries (written
+    # here) could keep them from being kept whole
+    keys, params = batch.run_inputs([config] * 11, list(range(11)), 5)
     sharding = run_sharding()
 
     def records():
