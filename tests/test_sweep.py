@@ -193,6 +193,19 @@ def test_store_layout_readable_with_numpy_and_json(reference_store):
         assert chunk["fitness"].shape == (4, 12) and chunk["epitope"].shape == (4, 12, 4)
 
 
+def test_json_text_indents_objects_and_writes_each_array_item_on_one_line(reference_store):
+    from iaes_jax.store import json_text
+
+    value = {"a": 1, "runs": [{"id": 0, "params": {"x": 0.5}}, {"id": 1}], "empty": [], "nested": {"b": [1, None]},
+             "by_int": {3: "c"}, "nan": float("nan"), "path": Path("p")}
+    assert json_text(value) == (
+        '{\n "a": 1,\n "runs": [\n  {"id": 0, "params": {"x": 0.5}},\n  {"id": 1}\n ],\n "empty": [],\n'
+        ' "nested": {\n  "b": [\n   1,\n   null\n  ]\n },\n "by_int": {"3": "c"},\n "nan": NaN,\n "path": "p"\n}')
+    manifest = json.loads((reference_store / "manifest.json").read_text())
+    assert json.loads(json_text(manifest)) == manifest
+    assert json_text([]) == "[]" and json_text(2.5) == "2.5"
+
+
 def test_open_store(reference_store):
     store = open_store(reference_store)
     assert [r["id"] for r in store.runs] == list(range(12))
