@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from functools import partial
+from functools import partial, wraps
 
 import jax
 import jax.numpy as jnp
@@ -71,18 +71,38 @@ def _init_group(run_keys, algo_params, schedule: Schedule, static: RunStatic):
     return jax.vmap(partial(lifelong_init, schedule=schedule, static=static))(run_keys, algo_params)
 
 
-def _init_program(sharding):
-    """:func:`_init_group` jitted with every output leaf split over the run axis like the inputs:
-    left to itself XLA replicates the leaves that do not depend on the inputs (the empty archive),
-    which then had to be copied to the run sharding, the whole state twice over."""
-    return jax.jit(_init_group, static_argnames=("static",), out_shardings=sharding)
-
-
-@partial(jax.jit, static_argnames=("static", "length"), donate_argnums=(0,))
 def _block_group(carry, run_keys, algo_params, schedule: Schedule, first, static: RunStatic, length: int):
     def one(carry, run_key, params):
         return lifelong_generations(carry, run_key, params, schedule, static, first, length)
     return jax.vmap(one)(carry, run_keys, algo_params)
+
+
+def _renamed(fun, name: str):
+    """``fun`` under another ``__name__`` (its signature kept): jax names a jitted program's
+    module after it, and that name is part of the key of jax's own cache."""
+    @wraps(fun)
+    def renamed(*args, **kwargs):
+        return fun(*args, **kwargs)
+    renamed.__name__ = renamed.__qualname__ = name
+    return renamed
+
+
+_jit_block = partial(jax.jit, static_argnames=("static", "length"), donate_argnums=(0,))
+_BLOCK_PROGRAMS = {False: _jit_block(_block_group), True: _jit_block(_renamed(_block_group, "_block_group_patched"))}
+
+
+def _group_programs(sharding, patched: bool) -> tuple:
+    """The jitted ``(init, block)`` of a compile group. The init's every output leaf is split over
+    the run axis like the inputs: left to itself XLA replicates the leaves that do not depend on
+    the inputs (the empty archive), which then had to be copied to the run sharding, the whole
+    state twice over. The block donates its carry. ``patched`` (code traced under
+    :func:`~.cache.patched_code`): programs named ``_init_group_patched`` and
+    ``_block_group_patched``, so that jax's cache keeps them apart from the package's own: a
+    profile's stubs, and its unstubbed variant, are compiled once per machine, and never served
+    to a group that is to be kept whole (an executable that jax loaded serialises without its
+    kernels)."""
+    init = _renamed(_init_group, "_init_group_patched") if patched else _init_group
+    return jax.jit(init, static_argnames=("static",), out_shardings=sharding), _BLOCK_PROGRAMS[patched]
 
 
 BLOCK_GENERATIONS = 50  # target generations per block of :func:`execute` (see :func:`block_length`)
@@ -178,9 +198,12 @@ def traced_programs(static: RunStatic, keys, algo_params, schedule: Schedule, sh
 
 def _trace_group(static: RunStatic, keys, algo_params, schedule: Schedule, sharding, length: int):
     """``((init, block) traced, the block's out_info)`` of :func:`traced_programs`."""
-    init = _init_program(sharding).trace(keys, algo_params, schedule, static)
+    from .cache import code_patched
+
+    init_program, block_program = _group_programs(sharding, code_patched())
+    init = init_program.trace(keys, algo_params, schedule, static)
     carry = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), init.out_info)
-    block = _block_group.trace(carry, keys, algo_params, schedule, jnp.int32(0), static, length)
+    block = block_program.trace(carry, keys, algo_params, schedule, jnp.int32(0), static, length)
     return (init, block), block.out_info
 
 

@@ -177,6 +177,11 @@ _SOURCE: list[str] = []  # the package's source digest, once per process
 _PATCHED: list[bool] = []  # non-empty inside :func:`patched_code`
 
 
+def code_patched() -> bool:
+    """Whether this is inside :func:`patched_code`."""
+    return bool(_PATCHED)
+
+
 @contextmanager
 def patched_code():
     """A block in which code traced may differ from the package's source (``iaes bench --profile``
@@ -300,13 +305,13 @@ def load_programs(entry: dict, devices) -> tuple | None:
 @contextmanager
 def compiling_to_keep(key: str | None):
     """A block whose compiles jax does not write to its own cache when they are programs of a
-    group that may be kept whole under ``key`` (None: written as any other): also under
-    :func:`patched_code` (``iaes bench --profile`` compiles the unstubbed program there too) and
-    with the cache turned off after jax opened it. jax still reads its cache there, but finds
-    none of these programs: an executable that jax loaded from its cache serialises without its
-    kernels, so a group whose program jax already held could never be kept whole (and one kept
-    from such an executable could not run). The programs/ entry is their only copy on disk."""
-    if key is None:
+    group that may be kept whole under ``key`` (None: written as any other), the cache turned off
+    after jax opened it included. jax still reads its cache there, but finds none of these
+    programs: an executable that jax loaded from its cache serialises without its kernels, so a
+    group whose program jax already held could never be kept whole (and one kept from such an
+    executable could not run). The programs/ entry is their only copy on disk. Under
+    :func:`patched_code` jax writes them: they are named apart (``batch._group_programs``)."""
+    if key is None or _PATCHED:
         yield
         return
     import jax

@@ -174,11 +174,11 @@ def test_records_are_the_same_bits_compiled_or_loaded_from_the_cache(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_group_whose_programs_jax_already_holds_is_not_kept_without_its_kernels(monkeypatch, tmp_path):
-    """Finding (CI): a group compiled where it could not be kept (``iaes bench --profile``'s whole
-    program, the cache turned off after jax opened it) was written to jax's cache; compiling it
-    again to keep it loaded jax's executable, which serialises without its kernels, and the kept
-    entry failed at its first run ("Function ... not found")."""
+def test_a_group_is_kept_whole_after_a_profile_compiled_it_and_never_kept_from_what_jax_served(monkeypatch, tmp_path):
+    """Finding (CI): ``iaes bench --profile`` compiled its unstubbed variant, and every stub's
+    init program, as the package's own programs and jax wrote them to its cache; a later group
+    with the same init program got jax's executable, which serialises without its kernels, and
+    the entry kept from it failed at its first run ("Function ... not found")."""
     import jax
 
     from iaes_jax import batch
@@ -187,7 +187,7 @@ def test_a_group_whose_programs_jax_already_holds_is_not_kept_without_its_kernel
     from iaes_jax.devices import run_sharding
     from iaes_jax.schedule import constant_schedule
 
-    monkeypatch.setenv(cache.DIR_ENV, str(tmp_path))  # the kept entries; jax's cache is the session's
+    monkeypatch.setenv(cache.DIR_ENV, str(tmp_path / "first"))  # the kept entries; jax's cache is the session's
     spec = load_arena("webots_epuck")
     config = configure("one-plus-one")
     static = batch.run_static([config], spec, 7)
@@ -202,18 +202,25 @@ def test_a_group_whose_programs_jax_already_holds_is_not_kept_without_its_kernel
         jax.clear_caches()  # else jit hands back the executable it compiled before
         return batch.execute(static, keys, params, schedule, sharding)[0]
 
-    with cache.patched_code(), cache.compiling_to_keep("a key"):  # the profile's whole program
-        assert jax.config.jax_persistent_cache_min_compile_time_secs == float("inf")
+    def kept(name):
+        return list((tmp_path / name).rglob("*.pkl"))
+
+    with cache.patched_code():  # the profile's unstubbed variant: jax writes it, under names of its own
+        profiled = records()
+    compiled = records()
+    assert len(kept("first")) == 1  # compiled here, not served by jax: kept whole
+    loaded = records()  # from the entry (it would fail at its first run if kept without its kernels)
+    monkeypatch.setenv(cache.DIR_ENV, str(tmp_path / "second"))
     with monkeypatch.context() as patch:
         patch.setattr(batch, "_keepable", lambda static: False)  # compiled without a key: jax writes it
-        before = records()
+        unkept = records()
     hits = cache.compile_counts()["hits"]
-    kept = records()  # keepable now, but jax's cache serves the compile
-    assert cache.compile_counts()["hits"] > hits
-    assert not list(tmp_path.rglob("*.pkl"))  # so it is not kept
+    served = records()  # keepable now, but jax's cache serves the compile
+    assert cache.compile_counts()["hits"] > hits and not kept("second")  # so it is not kept
     again = records()  # and compiled (from jax's cache) again, not loaded from a kernel-less entry
-    for key, value in before.items():
-        assert value.tobytes() == kept[key].tobytes() == again[key].tobytes(), key
+    for key, value in profiled.items():
+        for other in (compiled, loaded, unkept, served, again):
+            assert value.tobytes() == other[key].tobytes(), key
 
 
 def test_no_cache_is_a_flag_of_every_command_that_computes():
