@@ -176,3 +176,21 @@ def champion(state: State, epitope, params: Params, static: Static) -> jnp.ndarr
     """What the run has learned: the member with the highest estimate ``[P]`` (lowest index on
     ties; the epitope is unused)."""
     return state.genomes[jnp.argmax(state.fitness)]
+
+
+def archive(state: dict) -> list[dict]:
+    """What ``iaes export`` writes of a run (an optional member): from the run's flat final state
+    (numpy ``'genomes'`` [mu, P], ``'fitness'`` [mu], ``'evaluated'``, ``'sigma'``), one entry
+    without regions: the champion (:func:`champion`'s member) and, as its Hall of Fame, the other
+    members that have an estimate, by index."""
+    import numpy as np
+
+    fitness = np.asarray(state["fitness"])
+    best = int(np.argmax(fitness))
+
+    def member(m: int) -> dict:
+        return {"slot": m, "genome": state["genomes"][m], "fitness": fitness[m]}
+
+    return [{"region": None, "paratope": None, "visits": None,
+             "champion": {**member(best), "sigma": state["sigma"]},
+             "hall_of_fame": [member(int(m)) for m in np.flatnonzero(np.isfinite(fitness)) if m != best]}]

@@ -703,11 +703,15 @@ def cmd_baseline(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .export import EXPORT_FILE, export_from_store
+    from .export import EXPORT_FILE, champions, export_from_store
 
     path, run, family, state = export_from_store(args.store, args.run_id, args.format, args.out, args.force)
-    what = ("1 champion ((1+1)-online EA)" if family == "one_plus_one"
-            else f"{int(state['regions.active'].sum())} active region(s)")
+    if family == "one_plus_one":
+        what = "1 champion ((1+1)-online EA)"
+    elif family == "iaes":
+        what = f"{int(state['regions.active'].sum())} active region(s)"
+    else:
+        what = f"{len(champions(family, state))} entry(ies) of the {family} family's archive"
     print(f"run {args.run_id}: {run_label(run)}, replicate {run['replicate']}: {what}")
     print(f"wrote {path}" + (f" (and {path.parent / EXPORT_FILE}); in Webots: copy {args.out} into the "
                              f"project's controllers/ and set the e-puck's controller to \"{path.parent.name}\""

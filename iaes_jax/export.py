@@ -56,7 +56,8 @@ may appear, as Python's json writes it, in parameters such as ``R_max``):
     when none: an emptied window has no mean), ``evaluations`` and ``joined`` (the region's
     visit at which it was promoted into the Hall of Fame; 0: its first). (1+1)-online EA: one entry with ``region``,
     ``paratope``, ``visits`` null, ``champion`` = ``{slot: null, genome, fitness (its
-    last measured fitness), sigma}`` and an empty ``hall_of_fame``.
+    last measured fitness), sigma}`` and an empty ``hall_of_fame``. A plugin family: the
+    entries of its ``archive(state)`` (:func:`plugin_champions` says what they hold).
 """
 from __future__ import annotations
 
@@ -75,7 +76,7 @@ FORMAT = "iaes-export/1"
 FORMATS = ("json", "webots")
 EXPORT_FILE = "iaes_export.json"  # the JSON's name inside a Webots controller directory
 MOTORS = ("left wheel motor", "right wheel motor")  # the e-puck's wheel motors in Webots
-ONLINE = ("iaes", "one_plus_one")  # the families whose champions export knows
+ONLINE = ("iaes", "one_plus_one")  # the built-in families whose champions export knows (plugins: archive)
 OFFLINE = ("offline_es", "baseline")
 
 
@@ -160,9 +161,71 @@ def champions(family: str, state: dict) -> list[dict]:
                  "champion": {"slot": None, "genome": _floats(state["champion"]),
                               "fitness": float(state["champion_fitness"]), "sigma": float(state["sigma"])},
                  "hall_of_fame": []}]
-    raise ExportError(f"family '{family}': expected one of {', '.join(ONLINE)}: export knows their champions only "
-                      "(offline baselines keep no archive; a plugin family's state is its own: read it with "
-                      "store.final_state(run_id))")
+    from .algos import FAMILIES
+
+    archive = getattr(FAMILIES.get(family), "archive", None)
+    if archive is None:
+        raise ExportError(f"family '{family}': export knows the champions of {', '.join(ONLINE)} and of a plugin "
+                          "family with an archive(state) function (docs/extending.md); this one has none (offline "
+                          "baselines keep no archive): read its state with store.final_state(run_id)")
+    return plugin_champions(family, archive(dict(state)))
+
+
+def plugin_champions(family: str, entries) -> list[dict]:
+    """A plugin family's ``archive(state)`` checked and made JSON-ready: a list of dicts with
+    ``region`` (int or None), ``paratope`` ([E] numbers in every entry, or None in every entry),
+    ``visits`` (int or None), ``champion`` (a dict with ``genome`` [P]) and ``hall_of_fame`` (a list
+    of such dicts); further keys are kept. Arrays become lists of floats (float32 bits kept), numpy
+    scalars Python numbers; anything else is an :class:`ExportError` naming the family and the key."""
+    where = f"family '{family}': archive(state)"
+    if not isinstance(entries, (list, tuple)):
+        raise ExportError(f"{where}: expected a list of champions (dicts), got {type(entries).__name__}")
+    out = []
+    for i, entry in enumerate(entries):
+        at = f"{where}[{i}]"
+        if not isinstance(entry, dict):
+            raise ExportError(f"{at}: expected a dict, got {type(entry).__name__}")
+        missing = [k for k in ("region", "paratope", "visits", "champion", "hall_of_fame") if k not in entry]
+        if missing:
+            raise ExportError(f"{at}: expected the keys region, paratope, visits, champion, hall_of_fame; "
+                              f"missing {', '.join(missing)}")
+        entry = _json_ready(entry, at)
+        if not isinstance(entry["hall_of_fame"], list):
+            raise ExportError(f"{at}.hall_of_fame: expected a list of dicts with a 'genome' [P]")
+        for name, antibody in [("champion", entry["champion"])] + [
+                (f"hall_of_fame[{j}]", a) for j, a in enumerate(entry["hall_of_fame"])]:
+            if not isinstance(antibody, dict) or not isinstance(antibody.get("genome"), list):
+                raise ExportError(f"{at}.{name}: expected a dict with a 'genome' [P]")
+        if entry["paratope"] is not None and not isinstance(entry["paratope"], list):
+            raise ExportError(f"{at}.paratope: expected [E] numbers or null")
+        out.append(entry)
+    paratopes = {None if e["paratope"] is None else len(e["paratope"]) for e in out}
+    if len(paratopes) > 1:
+        raise ExportError(f"{where}: paratope: expected [E] numbers in every entry or null in every entry (a "
+                          "controller recognises regions by all of them or by none)")
+    genomes = {len(a["genome"]) for e in out for a in [e["champion"], *e["hall_of_fame"]]}
+    if len(genomes) > 1:
+        raise ExportError(f"{where}: genome: expected one size P in every entry, got {sorted(genomes)}")
+    return out
+
+
+def _json_ready(value, where: str):
+    """``value`` with arrays and lists of numbers as lists of floats, numpy scalars as Python
+    numbers; dicts and lists of anything else converted item by item."""
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(value, np.generic) or (isinstance(value, np.ndarray) and value.ndim == 0):
+        return value.item()
+    if isinstance(value, (list, tuple)) and not any(isinstance(v, (int, float, np.generic)) for v in value):
+        return [_json_ready(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, (np.ndarray, list, tuple)):
+        array = np.asarray(value)
+        if array.dtype.kind not in "biuf":
+            raise ExportError(f"{where}: expected numbers, got an array of {array.dtype}")
+        return _floats(array)
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise ExportError(f"{where}: expected numbers, arrays, lists, dicts or null, got {type(value).__name__}")
 
 
 # ----------------------------------------------------------------------------

@@ -188,6 +188,7 @@ def test_a_broken_module_is_refused_with_what_is_missing():
     message = str(info.value)
     assert message.startswith("register_family('broken'): ")
     assert "does not follow the family protocol (iaes_jax/algos/family.py)" in message
+    assert problems(_copy(mpo, archive=lambda run: [])) == ["archive: expected a function with arguments (state)"]
     for what in ("missing Static", "missing champion",
                  "tell: expected arguments (state, choice, fitness, keys, params, static), got (state, choice, "
                  "fitness, keys, params)"):
@@ -200,6 +201,37 @@ def test_a_broken_module_is_refused_with_what_is_missing():
     with pytest.raises(ConfigError, match="a preset does not configure: mu-bad: parameter 'p_reeval'"):
         register_family("broken", mpo, {"mu-bad": {"p_reeval": 2.0}})
     assert "broken" not in FAMILIES and "mu-bad" not in ALGORITHMS and "broken" not in PLUGINS
+
+
+def test_an_archive_is_checked_and_made_json_ready():
+    from iaes_jax.export import ExportError, champions, plugin_champions
+
+    genome = np.arange(3, dtype=np.float32) / 3
+    entry = {"region": np.int32(2), "paratope": np.float32([0.5, 1]), "visits": 4, "extra": np.float32(0.1),
+             "champion": {"genome": genome, "fitness": np.asarray(np.float32(1.5))}, "hall_of_fame": []}
+    (out,) = plugin_champions("p", [entry])
+    assert out == {"region": 2, "paratope": [0.5, 1.0], "visits": 4, "extra": float(np.float32(0.1)),
+                   "champion": {"genome": [float(g) for g in genome], "fitness": 1.5}, "hall_of_fame": []}
+    assert json.loads(json.dumps(out)) == out
+    for bad, expected in (
+            ({"champions": []}, "family 'p': archive\\(state\\): expected a list of champions \\(dicts\\), got dict"),
+            ([{"region": None}], "archive\\(state\\)\\[0\\]: expected the keys region, .*; missing paratope, visits, "
+                                 "champion, hall_of_fame"),
+            ([{**entry, "champion": {"fitness": 1.0}}], "\\[0\\].champion: expected a dict with a 'genome' \\[P\\]"),
+            ([{**entry, "hall_of_fame": [genome]}], "\\[0\\].hall_of_fame\\[0\\]: expected a dict with a 'genome'"),
+            ([entry, {**entry, "paratope": None}], "paratope: expected \\[E\\] numbers in every entry or null in every"),
+            ([entry, {**entry, "champion": {"genome": genome[:2]}}], "genome: expected one size P in every entry, got "
+                                                                      "\\[2, 3\\]"),
+            ([{**entry, "extra": object()}], "\\[0\\].extra: expected numbers, arrays, lists, dicts or null, got object")):
+        with pytest.raises(ExportError, match=expected):
+            plugin_champions("p", bad)
+    FAMILIES["no_archive"] = _copy(mpo, archive=None)
+    try:
+        with pytest.raises(ExportError, match="family 'no_archive': export knows the champions of iaes, one_plus_one "
+                                              "and of a plugin family with an archive\\(state\\) function"):
+            champions("no_archive", {})
+    finally:
+        FAMILIES.pop("no_archive")
 
 
 def test_names_must_not_collide():
@@ -265,7 +297,7 @@ params = {{ mu = {MU} }}
 
 
 @pytest.mark.slow
-def test_a_store_rebuilds_its_plugin_from_the_sweep_key(tmp_path):
+def test_a_store_rebuilds_its_plugin_from_the_sweep_key(tmp_path, capsys):
     spec = parse_sweep('plugins = ["examples.mu_plus_one"]\n' + TINY, "tiny.toml")
     assert spec.plugins == ["examples.mu_plus_one"] and spec.resolved()["plugins"] == ["examples.mu_plus_one"]
     assert PLUGINS["mu_plus_one"].source == "sweep file tiny.toml"
@@ -280,6 +312,19 @@ def test_a_store_rebuilds_its_plugin_from_the_sweep_key(tmp_path):
     assert identical and all(fields.values()) and run["algorithm"] == "mu-plus-one"
     store = open_store(tmp_path / "store")
     assert store.family(1) == "mu_plus_one" and store.final_state(1)["genomes"].shape == (MU, 42)
+    # `iaes export` of a plugin's run: the family's archive(state)
+    assert main(["export", str(tmp_path / "store"), "1", "--out", str(tmp_path / "run1.json")]) == 0
+    assert "run 1: mu, replicate 1: 1 entry(ies) of the mu_plus_one family's archive" in capsys.readouterr().out
+    document = json.loads((tmp_path / "run1.json").read_text())
+    state, best = store.final_state(1), int(np.argmax(store.final_state(1)["fitness"]))
+    (entry,) = document["champions"]
+    assert document["run"]["family"] == "mu_plus_one" and entry["region"] is None and entry["paratope"] is None
+    assert entry["champion"]["slot"] == best and entry["champion"]["sigma"] == float(state["sigma"])
+    assert np.float32(entry["champion"]["genome"]).tobytes() == state["genomes"][best].tobytes()
+    assert [a["slot"] for a in entry["hall_of_fame"]] == [m for m in range(MU) if m != best]
+    assert [a["fitness"] for a in entry["hall_of_fame"]] == [float(state["fitness"][m]) for m in range(MU) if m != best]
+    assert main(["export", str(tmp_path / "store"), "1", "--format", "webots", "--out", str(tmp_path / "mu")]) == 0
+    assert json.loads((tmp_path / "mu" / "iaes_export.json").read_text())["champions"] == document["champions"]
 
 
 @pytest.mark.slow

@@ -24,12 +24,15 @@ member           kind       what it is
 ``champion``     function   ``(state, epitope, params, static) -> genome [P]``
 ================ ========== ==================================================
 
-Two members are optional: ``ACTS`` (``{key: text}``, when each parameter can act,
-printed by ``iaes params``) and ``inert`` (``(values, capacities) -> {key: Inert}``, or
+Three members are optional: ``ACTS`` (``{key: text}``, when each parameter can act,
+printed by ``iaes params``), ``inert`` (``(values, capacities) -> {key: Inert}``, or
 ``(values, capacities, generations)`` with ``generations`` None when not known:
 for one validated configuration, the parameters that cannot change a record or
 can only through a rare path, each with its reason; ``iaes sweep --dry-run`` warns
-when a grid varies one). :mod:`.reach` holds the built-in families' rules.
+when a grid varies one; :mod:`.reach` holds the built-in families' rules) and
+``archive`` (``(state) -> list of dicts``: what a run has learned, from its flat final
+state ``{'pose': [3], '<field path>': numpy array}``, as the champions of
+``iaes export``; see :func:`iaes_jax.export.plugin_champions`).
 
 The offline baselines are not families: they have a parameter table (and its
 ``validate``) so that sweep files can name them, and nothing else; they follow
@@ -110,7 +113,7 @@ class Family(Configurable, Protocol):
         ...
 
 
-OPTIONAL = ("ACTS", "inert")  # see the module docstring
+OPTIONAL = ("ACTS", "inert", "archive")  # see the module docstring
 INERT_ARGUMENTS = (["values", "capacities"], ["values", "capacities", "generations"])
 TABLES = ("PARAMS", "CAPACITIES")
 TYPES = ("Params", "Static", "State", "Choice")
@@ -125,7 +128,7 @@ def problems(module, protocol: type = Family) -> list[str]:
     """What keeps ``module`` from following ``protocol`` (:class:`Family` or :class:`Configurable`):
     missing members, members of the wrong kind (a table of ``Param``, a class, a function with the
     protocol's argument names; the optional ``ACTS`` a table of text, ``inert`` a function of
-    ``(values, capacities)``), a ``PARAMS`` without the evaluation's keys (``recovery_steps``) or
+    ``(values, capacities)`` or ``(values, capacities, generations)``, ``archive`` of ``(state)``), a ``PARAMS`` without the evaluation's keys (``recovery_steps``) or
     sharing keys with ``CAPACITIES``, a ``Params`` whose fields are not the ``PARAMS`` keys in order
     less the evaluation's.
     Empty when it follows it."""
@@ -175,6 +178,10 @@ def problems(module, protocol: type = Family) -> list[str]:
             inspect.isfunction(inert) and _arguments(inert) in INERT_ARGUMENTS):
         found.append("inert: expected a function with arguments (values, capacities) or (values, capacities, "
                      "generations)")
+    archive = getattr(module, "archive", None)
+    if protocol is Family and archive is not None and not (
+            inspect.isfunction(archive) and _arguments(archive) == ["state"]):
+        found.append("archive: expected a function with arguments (state)")
     static = getattr(module, "Static", None)
     if protocol is Family and inspect.isclass(static):
         params = getattr(static, "__dataclass_params__", None)
