@@ -23,8 +23,8 @@ module, the jax, jaxlib and numpy versions, jax's configuration, ``XLA_FLAGS``, 
 host's CPU, the devices, and the group's static configuration, input shapes, sharding
 and block length. jax's cache does not also keep them (:func:`compiling_to_keep`). Only the
 built-in algorithm families are kept (a plugin's code is not in the key); code that
-patches ``iaes_jax`` at run time must turn the cache off. An entry is written
-atomically; one that cannot be read is ignored (and compiled again). An entry is a
+patches ``iaes_jax`` at run time must do so inside :func:`patched_code` or turn the cache
+off. An entry is written atomically; one that cannot be read is ignored (and compiled again). An entry is a
 pickle, and loading one runs its code: the directory must be the user's own.
 
 Several processes may share the directory. jax (0.10) writes an entry without a lock

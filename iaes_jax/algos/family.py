@@ -128,10 +128,10 @@ def problems(module, protocol: type = Family) -> list[str]:
     """What keeps ``module`` from following ``protocol`` (:class:`Family` or :class:`Configurable`):
     missing members, members of the wrong kind (a table of ``Param``, a class, a function with the
     protocol's argument names; the optional ``ACTS`` a table of text, ``inert`` a function of
-    ``(values, capacities)`` or ``(values, capacities, generations)``, ``archive`` of ``(state)``), a ``PARAMS`` without the evaluation's keys (``recovery_steps``) or
-    sharing keys with ``CAPACITIES``, a ``Params`` whose fields are not the ``PARAMS`` keys in order
-    less the evaluation's.
-    Empty when it follows it."""
+    ``(values, capacities)`` or ``(values, capacities, generations)``, ``archive`` one of
+    ``(state)``), a ``PARAMS`` without the evaluation's keys (``recovery_steps``) or sharing keys
+    with ``CAPACITIES``, a ``Params`` whose fields are not the ``PARAMS`` keys in order less the
+    evaluation's. Empty when it follows it."""
     if protocol is Family:
         tables, types, functions = TABLES, TYPES, FUNCTIONS
     elif protocol is Configurable:
